@@ -1,0 +1,570 @@
+"""Particle swarm optimisation with MATLAB ``particleswarm`` semantics.
+
+This module implements SPEC section 4: a bound-constrained particle swarm whose
+update, adaptive neighbourhood, adaptive inertia and stopping rules follow MATLAB's
+``particleswarm`` (Global Optimization Toolbox), plus the two additions of the
+authors' code: the best of ``n_swarms`` independent swarms and a final comparison with
+the all-zero action.
+
+Algorithm (one swarm of ``p`` particles over ``nvars`` variables)
+-----------------------------------------------------------------
+1. Positions uniform in ``[lb, ub]``; velocities uniform in
+   ``[-s * (ub - lb), s * (ub - lb)]`` with ``s = initial_velocity_scale``; the rows of
+   ``initial_swarm`` (clipped into the box) replace the first particles. Personal
+   bests are the initial positions. This is iteration 0.
+2. ``min_nb = min(p - 1, max(2, floor(min_neighbors_fraction * p)))``, ``N = min_nb``,
+   ``W = max(inertia_range)`` (``min`` for a negative range), stall counter ``c = 0``.
+3. Each iteration, for every particle ``i``: draw ``N`` *other* particles without
+   replacement; ``g`` is the best personal best among them and ``i`` itself;
+   ``v = W v + y1 u1 (pbest_i - x) + y2 u2 (g - x)`` with fresh ``u1, u2 ~ U(0, 1)``
+   per component; ``x += v``; components pushed out of the box are clipped to it and
+   (``zero_velocity_at_bounds``) their velocity set to 0. The update is synchronous;
+   then one batched objective call; personal bests improve on strict decrease.
+4. If the swarm's best value decreased: ``c = max(0, c - 1)``, ``N = min_nb`` and the
+   inertia is adapted (``W = 2 W`` if ``c < 2``, ``W = W / 2`` if ``c > 5``);
+   otherwise ``c += 1``, ``N = min(p - 1, N + min_nb)`` and, only with
+   ``adapt_inertia_on_stall``, the same inertia rule. ``W`` is then clipped to
+   ``inertia_range``.
+5. Stop (checked after every iteration, iteration 0 included; with ``best_k`` the best
+   value after iteration ``k``), in MATLAB's order of precedence:
+
+   * ``exitflag = 0`` when ``k == max_iter``;
+   * ``exitflag = -3`` when ``best_k <= objective_limit``;
+   * ``exitflag = 1`` at the first ``k >= stall_iters`` with
+     ``(best_{k - stall_iters} - best_k) / max(1, |best_k|) < func_tol``
+     (two equal values, ``+inf`` included, have change 0).
+
+Where this differs from MATLAB's shipped code (SPEC section 4 is followed): ``N``
+counts the *other* particles (MATLAB's neighbourhood size counts the particle itself);
+the stopping rules are also checked after iteration 0 (MATLAB always runs one
+iteration); the stall window compares with ``best_{k - stall_iters}`` and uses ``<``
+(MATLAB: the oldest of the last ``stall_iters`` values, ``<=``); the objective limit
+uses ``<=`` (MATLAB: ``<``). NaN objective values count as ``+inf``.
+
+Neighbour sampling
+------------------
+Only the *best* of the ``N`` sampled neighbours matters, so it is drawn directly: with
+the other ``M = p - 1`` particles ranked by personal best (ties broken by index), the
+best of a uniform random ``N``-subset has rank ``R`` with
+``P(R > r) = C(M - r, N) / C(M, N)``. One uniform number per particle and an inverse-CDF
+search give exactly the distribution of "draw ``N`` others without replacement and take
+the best", at ``O(p log p)`` cost per iteration instead of ``O(p N)``. When ``N = p - 1``
+the rank is always 1 and ``g`` is the global best.
+
+Randomness and reproducibility
+------------------------------
+All random numbers come from the ``numpy.random.Generator`` (drawn in NumPy and passed
+to the compiled kernel), in a fixed order: initial positions, initial velocities, then
+per iteration ``u1``, ``u2`` (each ``(p, nvars)``) and the neighbour uniforms ``(p,)``.
+Swarms run one after another on the same generator. The same seed gives the same
+result.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+__all__ = ["PSOOptions", "PSOResult", "particleswarm"]
+
+Objective = Callable[[np.ndarray], np.ndarray]
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class PSOOptions:
+    """Options of :func:`particleswarm` (MATLAB ``particleswarm`` names in brackets).
+
+    Parameters
+    ----------
+    n_particles : int or None, default None
+        Swarm size ``p >= 2`` [``SwarmSize``]; ``None`` means MATLAB's default
+        ``min(100, 10 * nvars)`` (at least 2).
+    max_iter : int or None, default None
+        Iteration limit ``>= 0`` (iteration 0 is the initial swarm)
+        [``MaxIterations``]; ``None`` means ``200 * nvars``.
+    stall_iters : int or None, default 20
+        Window ``>= 1`` of the stall rule [``MaxStallIterations``]; ``None`` disables
+        the stall rule.
+    func_tol : float, default 1e-6
+        Tolerance ``>= 0`` of the stall rule [``FunctionTolerance``].
+    objective_limit : float, default -inf
+        Stop as soon as the best value is ``<= objective_limit`` [``ObjectiveLimit``];
+        any value but NaN.
+    inertia_range : tuple of float, default (0.1, 1.1)
+        ``(low, high)``, finite, ``low <= high``, both ``>= 0`` or both ``<= 0``
+        [``InertiaRange``].
+    self_weight : float, default 1.49
+        Finite ``>= 0`` [``SelfAdjustmentWeight``].
+    social_weight : float, default 1.49
+        Finite ``>= 0`` [``SocialAdjustmentWeight``].
+    min_neighbors_fraction : float, default 0.25
+        In ``[0, 1]`` [``MinNeighborsFraction``].
+    adapt_inertia_on_stall : bool, default False
+        ``False``: the inertia is adapted only after an improving iteration (MATLAB's
+        documentation); ``True``: after every iteration (the authors' C port, and also
+        what MATLAB's own ``pswcore`` code does). With ``False`` the inertia stays at
+        ``max(inertia_range)`` almost always (it can only halve after six stalls in a
+        row followed by an improvement), so with the default range the swarm keeps
+        expanding: measured, 2-D Rastrigin reaches 0 in 5 of 10 seeds with ``False``
+        and in 10 of 10 with ``True``; a 10-D sphere stalls at ``f`` of order 1.
+    initial_velocity_scale : float, default 1.0
+        Finite ``>= 0``; initial velocities are uniform in
+        ``[-scale * (ub - lb), scale * (ub - lb)]``.
+    zero_velocity_at_bounds : bool, default True
+        Set the velocity of a component clipped to a bound to 0 (MATLAB).
+    n_swarms : int, default 1
+        Number ``>= 1`` of independent swarms; the best is returned (the authors' C
+        budget uses 5).
+    compare_zero : bool, default True
+        Finally score the all-zero action (clipped into the bounds) and return it if it
+        is strictly better than the swarms' best.
+
+    Raises
+    ------
+    ValueError
+        If a field is out of its range; the message names the field.
+    """
+
+    n_particles: int | None = None
+    max_iter: int | None = None
+    stall_iters: int | None = 20
+    func_tol: float = 1e-6
+    objective_limit: float = -math.inf
+    inertia_range: tuple[float, float] = (0.1, 1.1)
+    self_weight: float = 1.49
+    social_weight: float = 1.49
+    min_neighbors_fraction: float = 0.25
+    adapt_inertia_on_stall: bool = False
+    initial_velocity_scale: float = 1.0
+    zero_velocity_at_bounds: bool = True
+    n_swarms: int = 1
+    compare_zero: bool = True
+
+    def __post_init__(self) -> None:
+        def fail(name: str, allowed: str) -> None:
+            value = getattr(self, name)
+            raise ValueError(f"PSOOptions.{name} must be {allowed}, got {value!r}")
+
+        def check_int(name: str, minimum: int, optional: bool) -> None:
+            value = getattr(self, name)
+            if value is None and optional:
+                return
+            if not _is_int(value) or value < minimum:
+                fail(name, f"an int >= {minimum}" + (" or None" if optional else ""))
+            object.__setattr__(self, name, int(value))
+
+        def check_real(name: str, allowed: str, ok: Callable[[float], bool]) -> None:
+            value = getattr(self, name)
+            if not _is_real(value) or not ok(float(value)):
+                fail(name, allowed)
+            object.__setattr__(self, name, float(value))
+
+        def check_bool(name: str) -> None:
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                fail(name, "a bool")
+            object.__setattr__(self, name, bool(getattr(self, name)))
+
+        def finite_nonneg(x: float) -> bool:
+            return math.isfinite(x) and x >= 0.0
+
+        check_int("n_particles", 2, optional=True)
+        check_int("max_iter", 0, optional=True)
+        check_int("stall_iters", 1, optional=True)
+        check_real("func_tol", "a finite float >= 0", finite_nonneg)
+        check_real("objective_limit", "a float (not NaN)", lambda x: not math.isnan(x))
+        check_real("self_weight", "a finite float >= 0", finite_nonneg)
+        check_real("social_weight", "a finite float >= 0", finite_nonneg)
+        check_real("min_neighbors_fraction", "a float in [0, 1]", lambda x: 0.0 <= x <= 1.0)
+        check_real("initial_velocity_scale", "a finite float >= 0", finite_nonneg)
+        check_int("n_swarms", 1, optional=False)
+        for name in ("adapt_inertia_on_stall", "zero_velocity_at_bounds", "compare_zero"):
+            check_bool(name)
+
+        allowed = "(low, high), finite, low <= high, both >= 0 or both <= 0"
+        try:
+            low, high = self.inertia_range
+        except (TypeError, ValueError):
+            fail("inertia_range", allowed)
+        if not (_is_real(low) and _is_real(high)):
+            fail("inertia_range", allowed)
+        low, high = float(low), float(high)
+        if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+            fail("inertia_range", allowed)
+        if low < 0.0 < high:
+            fail("inertia_range", allowed)
+        object.__setattr__(self, "inertia_range", (low, high))
+
+    def swarm_size(self, nvars: int) -> int:
+        """Number of particles for ``nvars`` variables (resolves the default)."""
+        if self.n_particles is not None:
+            return self.n_particles
+        return max(2, min(100, 10 * nvars))
+
+    def iteration_limit(self, nvars: int) -> int:
+        """Iteration limit for ``nvars`` variables (resolves the default)."""
+        return 200 * nvars if self.max_iter is None else self.max_iter
+
+
+@dataclass(frozen=True)
+class PSOResult:
+    """Result of :func:`particleswarm`.
+
+    Attributes
+    ----------
+    x : ndarray, shape (nvars,)
+        Best point found (the clipped zero action when ``used_zero``).
+    fval : float
+        Objective value at ``x``.
+    n_iter : int
+        Iterations run by the swarm that found the best swarm point (iteration 0, the
+        initial swarm, not counted); per swarm, not summed over ``n_swarms``.
+    n_evals : int
+        Objective evaluations (rows) over all swarms, the zero action included.
+    exitflag : int
+        Why that swarm stopped (MATLAB meaning): 1 stall rule, 0 ``max_iter``,
+        -3 ``objective_limit`` reached.
+    used_zero : bool
+        Whether the zero action was strictly better than every swarm and was returned.
+    """
+
+    x: np.ndarray
+    fval: float
+    n_iter: int
+    n_evals: int
+    exitflag: int
+    used_zero: bool
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@numba.njit(cache=True)
+def _best_neighbours(pbest_f, n_nb, u_nb):  # pragma: no cover - compiled
+    """Index of the best of ``n_nb`` random others and self, for every particle.
+
+    ``pbest_f`` (p,) personal best values (no NaN), ``1 <= n_nb <= p - 1``,
+    ``u_nb`` (p,) uniforms in [0, 1). Returns int64 (p,).
+    """
+    p = pbest_f.shape[0]
+    m = p - 1
+    order = np.argsort(pbest_f, kind="mergesort")  # stable: ties by index
+    pos = np.empty(p, dtype=np.int64)
+    for k in range(p):
+        pos[order[k]] = k
+    # surv[r] = P(best of the subset has 0-based rank >= r) = C(m - r, n) / C(m, n)
+    last = m - n_nb
+    surv = np.empty(last + 1)
+    surv[0] = 1.0
+    for r in range(1, last + 1):
+        surv[r] = surv[r - 1] * (m - r + 1 - n_nb) / (m - r + 1)
+    g = np.empty(p, dtype=np.int64)
+    for i in range(p):
+        u = u_nb[i]
+        # q = number of r in [1, last] with surv[r] > u (surv is decreasing)
+        lo = 0
+        hi = last
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if surv[mid] > u:
+                lo = mid
+            else:
+                hi = mid - 1
+        k = lo if lo < pos[i] else lo + 1
+        c = order[k]
+        g[i] = c if pbest_f[c] < pbest_f[i] else i
+    return g
+
+
+@numba.njit(cache=True)
+def _swarm_step(
+    x, v, pbest_x, pbest_f, lb, ub, w, y1, y2, n_nb, u1, u2, u_nb, zero_vel
+):  # pragma: no cover - compiled
+    """Move every particle once, in place (synchronous update and bound handling)."""
+    p, d = x.shape
+    g = _best_neighbours(pbest_f, n_nb, u_nb)
+    for i in range(p):
+        gi = g[i]
+        for j in range(d):
+            xi = x[i, j]
+            vel = (
+                w * v[i, j]
+                + y1 * u1[i, j] * (pbest_x[i, j] - xi)
+                + y2 * u2[i, j] * (pbest_x[gi, j] - xi)
+            )
+            xn = xi + vel
+            if xn < lb[j]:
+                xn = lb[j]
+                if zero_vel:
+                    vel = 0.0
+            elif xn > ub[j]:
+                xn = ub[j]
+                if zero_vel:
+                    vel = 0.0
+            x[i, j] = xn
+            v[i, j] = vel
+
+
+@numba.njit(cache=True)
+def _update_bests(x, f, pbest_x, pbest_f):  # pragma: no cover - compiled
+    """Personal bests improve on strict decrease, in place; returns argmin of pbest_f."""
+    p, d = x.shape
+    i_min = 0
+    for i in range(p):
+        if f[i] < pbest_f[i]:
+            pbest_f[i] = f[i]
+            for j in range(d):
+                pbest_x[i, j] = x[i, j]
+        if pbest_f[i] < pbest_f[i_min]:
+            i_min = i
+    return i_min
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _adapt(
+    improved: bool,
+    stall: int,
+    n_nb: int,
+    w: float,
+    min_nb: int,
+    p: int,
+    options: PSOOptions,
+) -> tuple[int, int, float]:
+    """SPEC section 4 step 4: new ``(stall counter, neighbourhood size, inertia)``."""
+    if improved:
+        stall = max(0, stall - 1)
+        n_nb = min_nb
+    else:
+        stall += 1
+        n_nb = min(p - 1, n_nb + min_nb)
+    if improved or options.adapt_inertia_on_stall:
+        if stall < 2:
+            w = 2.0 * w
+        elif stall > 5:
+            w = w / 2.0
+    low, high = options.inertia_range
+    return stall, n_nb, min(high, max(low, w))
+
+
+def _evaluate(objective: Objective, x: np.ndarray) -> np.ndarray:
+    """Call the batched objective on a copy of ``x`` (p, nvars); NaN becomes +inf."""
+    f = np.asarray(objective(x.copy()), dtype=np.float64)
+    if f.shape != (x.shape[0],):
+        raise ValueError(
+            f"objective must return shape ({x.shape[0]},) for input shape {x.shape}, got {f.shape}"
+        )
+    return np.where(np.isnan(f), np.inf, f)
+
+
+def _as_bounds(lb: object, ub: object) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.array(lb, dtype=np.float64, ndmin=1)
+    hi = np.array(ub, dtype=np.float64, ndmin=1)
+    for name, arr in (("lb", lo), ("ub", hi)):
+        if arr.ndim != 1 or arr.size == 0:
+            raise ValueError(f"{name} must have shape (nvars,), nvars >= 1, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite, got {arr}")
+    if lo.shape != hi.shape:
+        raise ValueError(f"lb and ub must have the same shape, got {lo.shape} and {hi.shape}")
+    if np.any(lo > hi):
+        bad = np.flatnonzero(lo > hi)
+        raise ValueError(f"lb must be <= ub componentwise; violated at indices {bad.tolist()}")
+    return lo, hi
+
+
+def _as_initial_swarm(
+    initial_swarm: object, lb: np.ndarray, ub: np.ndarray, p: int
+) -> np.ndarray | None:
+    if initial_swarm is None:
+        return None
+    arr = np.array(initial_swarm, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != lb.size:
+        raise ValueError(
+            f"initial_swarm must have shape (k, {lb.size}), got {np.shape(initial_swarm)}"
+        )
+    if arr.shape[0] > p:
+        raise ValueError(f"initial_swarm has {arr.shape[0]} rows, more than the {p} particles")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("initial_swarm must be finite")
+    return np.clip(arr, lb, ub)
+
+
+def _as_generator(rng: object) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if _is_int(rng):
+        return np.random.default_rng(int(rng))
+    raise TypeError(f"rng must be a numpy.random.Generator or an int seed, got {type(rng)}")
+
+
+def _run_swarm(
+    objective: Objective,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    gen: np.random.Generator,
+    options: PSOOptions,
+    init: np.ndarray | None,
+) -> tuple[np.ndarray, float, int, int, int]:
+    """One swarm; returns ``(x_best, f_best, n_iter, n_evals, exitflag)``."""
+    nvars = lb.size
+    p = options.swarm_size(nvars)
+    max_iter = options.iteration_limit(nvars)
+    window = options.stall_iters
+    span = ub - lb
+
+    x = lb + span * gen.random((p, nvars))
+    r = options.initial_velocity_scale * span
+    v = gen.uniform(-r, r, size=(p, nvars))
+    if init is not None:
+        x[: init.shape[0]] = init
+    f = _evaluate(objective, x)
+    pbest_x = x.copy()
+    pbest_f = f.copy()
+    i_best = int(np.argmin(pbest_f))
+    best = float(pbest_f[i_best])
+    history = [best]
+
+    min_nb = min(p - 1, max(2, math.floor(options.min_neighbors_fraction * p)))
+    n_nb = min_nb
+    w = options.inertia_range[1] if options.inertia_range[1] > 0 else options.inertia_range[0]
+    stall = 0
+    y1, y2 = options.self_weight, options.social_weight
+    zero_vel = options.zero_velocity_at_bounds
+    k = 0
+    while True:
+        if k >= max_iter:
+            exitflag = 0
+            break
+        if best <= options.objective_limit:
+            exitflag = -3
+            break
+        if window is not None and k >= window:
+            old = history[k - window]
+            change = 0.0 if old == best else (old - best) / max(1.0, abs(best))
+            if change < options.func_tol:
+                exitflag = 1
+                break
+        k += 1
+        u1 = gen.random((p, nvars))
+        u2 = gen.random((p, nvars))
+        u_nb = gen.random(p)
+        _swarm_step(x, v, pbest_x, pbest_f, lb, ub, w, y1, y2, n_nb, u1, u2, u_nb, zero_vel)
+        f = _evaluate(objective, x)
+        i_min = _update_bests(x, f, pbest_x, pbest_f)
+        improved = bool(pbest_f[i_min] < best)
+        if improved:
+            i_best, best = i_min, float(pbest_f[i_min])
+        stall, n_nb, w = _adapt(improved, stall, n_nb, w, min_nb, p, options)
+        history.append(best)
+    return pbest_x[i_best].copy(), best, k, p * (k + 1), exitflag
+
+
+# --------------------------------------------------------------------------- public
+
+
+def particleswarm(
+    objective: Objective,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    rng: np.random.Generator | int,
+    options: PSOOptions = PSOOptions(),
+    initial_swarm: np.ndarray | None = None,
+) -> PSOResult:
+    """Minimise a batched objective over a box with MATLAB ``particleswarm`` rules.
+
+    See the module docstring for the exact algorithm and stopping rules.
+
+    Parameters
+    ----------
+    objective : callable
+        ``objective(X) -> f``: ``X`` float64 of shape (p, nvars), one particle per row
+        (a fresh array the objective may keep), ``f`` of shape (p,); ``+inf`` is
+        allowed, NaN is treated as ``+inf``.
+    lb, ub : array_like, shape (nvars,)
+        Finite bounds with ``lb <= ub`` (``lb == ub`` fixes a variable).
+    rng : numpy.random.Generator or int
+        Source of all randomness (an int is a seed for ``numpy.random.default_rng``).
+    options : PSOOptions, optional
+        Swarm options; MATLAB defaults.
+    initial_swarm : array_like, shape (k, nvars) or (nvars,), optional
+        Positions (clipped into the bounds) that replace the first ``k <= p`` particles
+        of every swarm's initial swarm: warm starts.
+
+    Returns
+    -------
+    PSOResult
+        Best point and value, iteration and evaluation counts, exit flag of the
+        winning swarm, and whether the zero action was used.
+
+    Raises
+    ------
+    ValueError
+        On bad bounds, a bad ``initial_swarm`` or a wrong objective output shape.
+    TypeError
+        If ``options`` is not a :class:`PSOOptions` or ``rng`` is neither a
+        ``Generator`` nor an int.
+
+    Notes
+    -----
+    Swarms run one after another on the same generator; once one reaches
+    ``objective_limit`` the remaining swarms are skipped. Ties between swarms go to
+    the earlier swarm.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> res = particleswarm(lambda X: ((X - 1.0) ** 2).sum(axis=1),
+    ...                     -5 * np.ones(3), 5 * np.ones(3), rng=0,
+    ...                     options=PSOOptions(adapt_inertia_on_stall=True))
+    >>> bool(res.fval < 1e-6), res.exitflag, res.used_zero
+    (True, 1, False)
+    """
+    if not isinstance(options, PSOOptions):
+        raise TypeError(f"options must be a PSOOptions, got {type(options)}")
+    lo, hi = _as_bounds(lb, ub)
+    gen = _as_generator(rng)
+    p = options.swarm_size(lo.size)
+    init = _as_initial_swarm(initial_swarm, lo, hi, p)
+
+    best = None
+    n_evals = 0
+    for _ in range(options.n_swarms):
+        run = _run_swarm(objective, lo, hi, gen, options, init)
+        n_evals += run[3]
+        if best is None or run[1] < best[1]:
+            best = run
+        if run[4] == -3:
+            break
+    x, fval, n_iter, _, exitflag = best
+
+    used_zero = False
+    if options.compare_zero:
+        zero = np.clip(np.zeros((1, lo.size)), lo, hi)
+        f_zero = float(_evaluate(objective, zero)[0])
+        n_evals += 1
+        if f_zero < fval:
+            x, fval, used_zero = zero[0], f_zero, True
+    return PSOResult(
+        x=x,
+        fval=float(fval),
+        n_iter=n_iter,
+        n_evals=n_evals,
+        exitflag=exitflag,
+        used_zero=used_zero,
+    )

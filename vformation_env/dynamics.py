@@ -1,0 +1,132 @@
+"""The flock's transition: ``v' = v + a`` and ``x' = x + v' + d`` (``SPEC.md`` section 1).
+
+The controller owns the accelerations ``a``, bounded by ``||a_i|| <= rho * ||v_i||``
+(an acceleration beyond the bound is scaled back onto it, keeping its direction);
+the attacker owns the displacements ``d``. An optional speed cap ``v_max`` scales a
+new velocity back onto the cap. Every function is batched over leading axes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vformation_env.config import check_real
+from vformation_env.fitness import as_flock_arrays
+
+__all__ = ["clip_acceleration", "step", "step_inplace"]
+
+
+def clip_acceleration(acc: ArrayLike, vel: ArrayLike, rho: float = 1.0) -> NDArray[np.float64]:
+    """Scale accelerations back onto the control bound ``rho * ||v||``.
+
+    Parameters
+    ----------
+    acc, vel : array_like, shape ``(..., B, 2)``
+    rho : float
+        Bound factor, ``rho > 0``.
+
+    Returns
+    -------
+    ndarray, shape ``(..., B, 2)``
+        ``acc`` where ``||acc_i|| <= rho ||v_i||``, else ``acc_i`` scaled to norm
+        ``rho ||v_i||``.
+    """
+    rho = check_real("rho", rho, low=0.0, low_open=True)
+    acc = np.asarray(acc, dtype=np.float64)
+    vel = np.asarray(vel, dtype=np.float64)
+    norm = np.linalg.norm(acc, axis=-1, keepdims=True)
+    bound = rho * np.linalg.norm(vel, axis=-1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(norm > bound, bound / norm, 1.0)
+    return acc * scale
+
+
+def _check_action(name: str, value: ArrayLike | None, shape: tuple[int, ...]) -> NDArray | None:
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=np.float64) if not isinstance(value, np.ndarray) else value
+    if arr.dtype == object or not np.issubdtype(arr.dtype, np.number):
+        raise ValueError(f"{name} must be a numeric array of shape {shape}")
+    arr = arr.astype(np.float64, copy=False)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape} (like pos), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return arr
+
+
+def step(
+    pos: ArrayLike,
+    vel: ArrayLike,
+    acc: ArrayLike | None = None,
+    disp: ArrayLike | None = None,
+    *,
+    rho: float = 1.0,
+    v_max: float | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One transition of the flock MDP.
+
+    Parameters
+    ----------
+    pos, vel : array_like, shape ``(..., B, 2)``
+        Current positions and velocities.
+    acc : array_like, shape ``(..., B, 2)``, optional
+        Controller accelerations (default 0). Clipped onto ``rho * ||v||``.
+    disp : array_like, shape ``(..., B, 2)``, optional
+        Attacker displacements of the positions (default 0).
+    rho : float
+        Control bound factor, ``rho > 0``.
+    v_max : float, optional
+        Speed cap: a new velocity faster than ``v_max`` is scaled onto it.
+
+    Returns
+    -------
+    pos_next, vel_next : ndarray, shape ``(..., B, 2)``
+        ``vel_next = vel + clip(acc)``, ``pos_next = pos + vel_next + disp``.
+    """
+    pos_a, vel_a, _ = as_flock_arrays(pos, vel, None, min_birds=1)
+    acc_a = _check_action("acc", acc, pos_a.shape)
+    disp_a = _check_action("disp", disp, pos_a.shape)
+    vel_next = vel_a.copy() if acc_a is None else vel_a + clip_acceleration(acc_a, vel_a, rho)
+    if v_max is not None:
+        v_max = check_real("v_max", v_max, low=0.0, low_open=True)
+        speed = np.linalg.norm(vel_next, axis=-1, keepdims=True)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vel_next = vel_next * np.where(speed > v_max, v_max / speed, 1.0)
+    pos_next = pos_a + vel_next
+    if disp_a is not None:
+        pos_next = pos_next + disp_a
+    return pos_next, vel_next
+
+
+@numba.njit(cache=True, nogil=True)
+def step_inplace(pos, vel, acc, rho, v_max):
+    """Compiled transition with ``d = 0`` for one flock, in place (no validation).
+
+    ``pos``, ``vel``, ``acc`` are float64 ``(B, 2)``; ``acc`` is clipped onto
+    ``rho * ||v||`` first; ``v_max <= 0`` means no speed cap.
+    """
+    for i in range(pos.shape[0]):
+        ax = acc[i, 0]
+        ay = acc[i, 1]
+        na = math.sqrt(ax * ax + ay * ay)
+        bound = rho * math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
+        if na > bound:
+            s = bound / na
+            ax *= s
+            ay *= s
+        vx = vel[i, 0] + ax
+        vy = vel[i, 1] + ay
+        if v_max > 0.0:
+            sp = math.sqrt(vx * vx + vy * vy)
+            if sp > v_max:
+                vx *= v_max / sp
+                vy *= v_max / sp
+        vel[i, 0] = vx
+        vel[i, 1] = vy
+        pos[i, 0] += vx
+        pos[i, 1] += vy
