@@ -1,0 +1,161 @@
+"""Play one game between two players: the loop shared by the CLI and the SMC runner.
+
+:func:`play_match` takes the game (a :class:`~vformation_env.games.GameSpec`) and the
+players as arguments; it imports no player. Seeding: one seed gives three independent
+streams (start state, controller, attacker) through :class:`numpy.random.SeedSequence`,
+so a game is reproducible whoever plays it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vformation_env.games import Game, GameSpec, StepOutcome
+from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE, Player, observation
+
+__all__ = ["GameRecord", "observe", "play_match", "match_seeds"]
+
+
+@dataclass
+class GameRecord:
+    """Result of one game.
+
+    Attributes
+    ----------
+    won : bool
+        The controller reached ``J < phi`` at a counted step.
+    convergence_step : int or None
+        First counted step with ``J < phi``, counted from the start of the counted
+        window (``None`` when lost).
+    steps : int
+        Controller actions applied.
+    mean_horizon : float or None
+        Mean of the horizons the controller reported (``info["horizon"]``) over the
+        applied steps; ``None`` if it reported none.
+    collisions : int
+        Pairs that came closer than ``d_min`` during the game (summed over steps).
+    final_J : float
+        ``J`` of the last state.
+    wall_time : float
+        Seconds the game took.
+    J : list of float
+        ``J`` at ``t = 0 .. steps``.
+    horizons : list of int
+        Horizon of each applied step (when reported).
+    removed : list of int
+        Birds removed (0-based indices) in RBG.
+    """
+
+    won: bool
+    convergence_step: int | None
+    steps: int
+    mean_horizon: float | None
+    collisions: int
+    final_J: float
+    wall_time: float
+    J: list[float] = field(default_factory=list)
+    horizons: list[int] = field(default_factory=list)
+    removed: list[int] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return asdict(self)
+
+
+def observe(game: Game) -> dict[str, Any]:
+    """The full observation of the current state of ``game``."""
+    if game.state is None:
+        raise RuntimeError("the game has not been reset")
+    if game.removal_pending:
+        phase = PHASE_REMOVE
+    elif game.attacking:
+        phase = PHASE_ATTACK
+    else:
+        phase = PHASE_FREE
+    s = game.state
+    return observation(s.pos, s.vel, s.alive, game.t, phase)
+
+
+def match_seeds(seed: int | np.random.SeedSequence | None) -> list[np.random.SeedSequence]:
+    """Three independent seed sequences (start state, controller, attacker) from one seed."""
+    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return root.spawn(3)
+
+
+def play_match(
+    spec: GameSpec,
+    controller: Player,
+    attacker: Player | None = None,
+    seed: int | np.random.SeedSequence | None = None,
+    *,
+    on_step: Callable[[StepOutcome, dict[str, Any], dict[str, Any]], None] | None = None,
+) -> GameRecord:
+    """Play one game.
+
+    Parameters
+    ----------
+    spec : GameSpec
+    controller : Player
+        Returns accelerations ``(B, 2)``.
+    attacker : Player, optional
+        Required for RBG without named birds (it returns the removal mask at
+        ``t = 0``) and for the displacement games.
+    seed : int or SeedSequence, optional
+    on_step : callable, optional
+        Called after each step with ``(outcome, controller_info, attacker_info)``.
+
+    Returns
+    -------
+    GameRecord
+    """
+    start = time.perf_counter()
+    s_state, s_ctrl, s_att = match_seeds(seed)
+    needs_attacker = spec.attack_window > 0 or (
+        spec.removes_birds and getattr(spec, "removed", None) is None
+    )
+    if needs_attacker and attacker is None:
+        raise ValueError(f"game {spec.name!r} needs an attacker player")
+    controller.reset(seed=s_ctrl)
+    if attacker is not None:
+        attacker.reset(seed=s_att)
+    game = Game(spec)
+    game.reset(np.random.default_rng(s_state))
+    removed: list[int] = []
+    if game.removal_pending:
+        assert attacker is not None
+        mask, _ = attacker.act(observe(game))
+        idx = np.flatnonzero(np.asarray(mask).reshape(-1) > 0)
+        game.remove(idx)
+        removed = idx.tolist()
+    elif spec.removes_birds:
+        removed = (np.asarray(spec.removed) - 1).tolist()  # type: ignore[attr-defined]
+    horizons: list[int] = []
+    while not game.done:
+        obs = observe(game)
+        acc, c_info = controller.act(obs)
+        disp, a_info = None, {}
+        if attacker is not None and game.attacking:
+            disp, a_info = attacker.act(obs)
+        outcome = game.step(acc, disp)
+        if "horizon" in c_info:
+            horizons.append(int(c_info["horizon"]))
+        if on_step is not None:
+            on_step(outcome, c_info, a_info)
+    assert game.state is not None
+    return GameRecord(
+        won=game.won,
+        convergence_step=game.convergence_step,
+        steps=game.t,
+        mean_horizon=float(np.mean(horizons)) if horizons else None,
+        collisions=game.collisions,
+        final_J=game.J_history[-1],
+        wall_time=time.perf_counter() - start,
+        J=list(game.J_history),
+        horizons=horizons,
+        removed=removed,
+    )
