@@ -1,0 +1,1 @@
+"""V-formation games: model, players and statistical model checking."""
