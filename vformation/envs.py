@@ -1,0 +1,195 @@
+"""Entry points of the Gymnasium ids: the environments of :mod:`vformation_env` with
+scripted opponents built by name.
+
+This is the composition layer: :mod:`vformation_env` holds the environments (which
+take their opponent as an argument) and :mod:`agents` the players;
+:func:`vformation.registry.make_player` joins them. Each factory takes the opponent
+as ``opponent`` (a registry name, ``"sb3:PATH"`` for a saved model, or a ready
+:class:`~vformation_env.players.Player`) with ``opponent_options`` passed to its
+constructor, and the environment's own keyword arguments (game parameters, flock
+constants, ``obs_mode``, ``action_mode``, ``outcome_bonus``, ``render_mode``). The
+opponent is built with the game's spec, and only when the game gives it a move (a
+remove-birds game with named birds needs no attacker player). Its randomness is
+seeded from the environment's ``reset(seed=...)``.
+
+================================  ====================================  ======================
+factory                           id                                    default opponent
+================================  ====================================  ======================
+:func:`make_reach`                ``vformation/Reach-v0``               none
+:func:`make_remove_birds`         ``vformation/RemoveBirds-v0``         ``"remove"``
+:func:`make_random_displacement`  ``vformation/RandomDisplacement-v0``  ``"random"``
+:func:`make_ampc_attack`          ``vformation/AMPCAttack-v0``          ``"ampc"`` (attacker)
+:func:`make_attack_ampc`          ``vformation/AttackAMPC-v0``          ``"ampc"`` (controller)
+================================  ====================================  ======================
+
+Training an attacker against the default AMPC controller runs at a few steps per
+second (about 4.5 measured on one loaded core, AMPC game). ``fast=True``
+(``gymnasium.make("vformation/AttackAMPC-v0", fast=True)``) plays a cheaper, weaker
+AMPC controller instead, :data:`FAST_CONTROLLER_OPTIONS` (about 27 steps per second in
+the same measurement); any other choice goes through ``opponent`` (e.g. ``"mpc"``,
+fixed-horizon MPC) and ``opponent_options`` (see :mod:`agents.ampc` for the search
+presets ``"paper"``, ``"default"``, ``"reference"``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from vformation.registry import make_player
+from vformation_env.env_core import build_game
+from vformation_env.games import GameSpec
+from vformation_env.gym_envs import AttackerEnv, ControllerEnv
+from vformation_env.spaces import attacker_action_space
+
+__all__ = [
+    "FAST_CONTROLLER_OPTIONS",
+    "make_ampc_attack",
+    "make_attack_ampc",
+    "make_attacker_env",
+    "make_controller_env",
+    "make_random_displacement",
+    "make_reach",
+    "make_remove_birds",
+]
+
+
+#: The cheaper AMPC controller of ``make_attack_ampc(fast=True)``: the ``"paper"``
+#: search (one polar swarm per horizon), ``beta = 2`` (``p = 4 B h`` particles) and
+#: ``h_max = 2``.
+FAST_CONTROLLER_OPTIONS: dict[str, Any] = {"preset": "paper", "beta": 2, "h_max": 2}
+
+
+def _opponent(
+    role: str, opponent: Any, opponent_options: Mapping[str, Any] | None, spec: GameSpec
+) -> Any:
+    if isinstance(opponent, str):
+        return make_player(role, opponent, spec, **dict(opponent_options or {}))
+    if opponent_options:
+        raise ValueError("opponent_options apply only to an opponent given by name")
+    return opponent
+
+
+def _env_kwargs(options: Any, render_mode: str | None) -> dict[str, Any]:
+    return {
+        "render_mode": render_mode,
+        "obs_mode": options.obs_mode,
+        "action_mode": options.action_mode,
+        "outcome_bonus": options.outcome_bonus,
+    }
+
+
+def make_controller_env(
+    game: str | GameSpec,
+    opponent: Any = None,
+    opponent_options: Mapping[str, Any] | None = None,
+    *,
+    render_mode: str | None = None,
+    **config: Any,
+) -> ControllerEnv:
+    """The controller's side of ``game`` against the attacker ``opponent``.
+
+    Parameters
+    ----------
+    game : str or GameSpec
+    opponent : str, Player or None
+        An attacker name of :data:`vformation.registry.ATTACKERS`, ``"sb3:PATH"`` or a
+        player; built only if the game gives the attacker a move.
+    opponent_options : dict, optional
+        Keyword arguments of the opponent's constructor.
+    render_mode : None
+    **config
+        Game parameters, flock constants and environment options.
+    """
+    spec, options = build_game(game, **config)
+    needs = attacker_action_space(spec, "raw") is not None
+    attacker = _opponent("attacker", opponent, opponent_options, spec) if needs else None
+    if not needs and not isinstance(opponent, str | None):
+        attacker = opponent  # a given player is harmless; the env never calls it
+    return ControllerEnv(spec, attacker, **_env_kwargs(options, render_mode))
+
+
+def make_attacker_env(
+    game: str | GameSpec,
+    opponent: Any = "ampc",
+    opponent_options: Mapping[str, Any] | None = None,
+    *,
+    render_mode: str | None = None,
+    **config: Any,
+) -> AttackerEnv:
+    """The attacker's side of ``game`` against the controller ``opponent``.
+
+    Parameters
+    ----------
+    game : str or GameSpec
+        A game in which the attacker has a move.
+    opponent : str or Player, default "ampc"
+        A controller name of :data:`vformation.registry.CONTROLLERS`, ``"sb3:PATH"``
+        or a player.
+    opponent_options : dict, optional
+    render_mode : None
+    **config
+        Game parameters, flock constants and environment options.
+    """
+    spec, options = build_game(game, **config)
+    if opponent is None:
+        raise ValueError("the attacker's environment needs a controller opponent")
+    controller = _opponent("controller", opponent, opponent_options, spec)
+    return AttackerEnv(spec, controller, **_env_kwargs(options, render_mode))
+
+
+def make_reach(**config: Any) -> ControllerEnv:
+    """``vformation/Reach-v0``: from a random flock to a V, no attacker."""
+    if config.get("opponent") is not None:
+        raise ValueError("the reach game has no attacker: opponent must be None")
+    config.pop("opponent", None)
+    return make_controller_env("reach", None, **config)
+
+
+def make_remove_birds(
+    opponent: Any = "remove", opponent_options: Mapping[str, Any] | None = None, **config: Any
+) -> ControllerEnv:
+    """``vformation/RemoveBirds-v0``: RBG against a removing attacker (used only with
+    ``removed=None``; the default game removes bird 2)."""
+    return make_controller_env("remove_birds", opponent, opponent_options, **config)
+
+
+def make_random_displacement(
+    opponent: Any = "random", opponent_options: Mapping[str, Any] | None = None, **config: Any
+) -> ControllerEnv:
+    """``vformation/RandomDisplacement-v0``: RDG (``M = 0.5``, ``R = 1`` by default)."""
+    return make_controller_env("random_displacement", opponent, opponent_options, **config)
+
+
+def make_ampc_attack(
+    opponent: Any = "ampc", opponent_options: Mapping[str, Any] | None = None, **config: Any
+) -> ControllerEnv:
+    """``vformation/AMPCAttack-v0``: the AMPC game against the AMPC attacker."""
+    return make_controller_env("ampc_attack", opponent, opponent_options, **config)
+
+
+def make_attack_ampc(
+    opponent: Any = "ampc",
+    opponent_options: Mapping[str, Any] | None = None,
+    *,
+    fast: bool = False,
+    **config: Any,
+) -> AttackerEnv:
+    """``vformation/AttackAMPC-v0``: the attacker's side of the AMPC game against the
+    AMPC controller.
+
+    Parameters
+    ----------
+    opponent, opponent_options
+        The controller (default: AMPC with its default search).
+    fast : bool, default False
+        Play the AMPC controller with :data:`FAST_CONTROLLER_OPTIONS` (cheaper and
+        weaker, for training); not combined with ``opponent``/``opponent_options``.
+    **config
+        Game parameters, flock constants and environment options.
+    """
+    if fast:
+        if opponent != "ampc" or opponent_options:
+            raise ValueError("fast=True chooses the controller: do not pass opponent options")
+        opponent_options = FAST_CONTROLLER_OPTIONS
+    return make_attacker_env("ampc_attack", opponent, opponent_options, **config)

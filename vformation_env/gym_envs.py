@@ -1,0 +1,422 @@
+"""Single-agent Gymnasium environments: one side of a V-formation game against a player.
+
+:class:`ControllerEnv` lets an agent steer the flock (accelerations) against a
+scripted attacker; :class:`AttackerEnv` lets an agent attack (removal or
+displacements) against a scripted controller. The opponent is any
+:class:`~vformation_env.players.Player`, passed in: this module imports no player.
+The registered ids (``vformation/Reach-v0`` ...) build their opponents by name in
+:mod:`vformation.envs`; see :mod:`vformation_env.registration`.
+
+Both are thin layers over the game's :class:`~vformation_env.games.GameSpec` and the
+compiled step of :class:`~vformation_env.env_core.FlockBatch`; spaces and the learning
+view are described in :mod:`vformation_env.spaces`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from vformation_env.env_core import (
+    FIRST,
+    FlockBatch,
+    as_action,
+    build_game,
+    child_seed,
+    draw_start_states,
+)
+from vformation_env.games import GameSpec
+from vformation_env.spaces import (
+    attacker_action_space,
+    controller_action_space,
+    full_observation_space,
+    relative_observation_space,
+)
+from vformation_env.state import FlockState
+
+__all__ = ["AttackerEnv", "ControllerEnv"]
+
+
+def _check_player(player: Any, role: str) -> None:
+    if not (callable(getattr(player, "act", None)) and callable(getattr(player, "reset", None))):
+        raise ValueError(
+            f"the {role} must be a Player (with reset() and act()), got {type(player).__name__}"
+        )
+    declared = getattr(player, "role", role)
+    if declared != role:
+        raise ValueError(f"the {role} player has role {declared!r}")
+
+
+class _OneSideEnv(gym.Env):
+    """What the two single-agent environments share: game, spaces, seeding, views."""
+
+    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 10}
+    _agent_side = "controller"
+
+    def __init__(
+        self,
+        game: str | GameSpec,
+        opponent: Any,
+        render_mode: str | None,
+        config: dict[str, Any],
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.game_spec, self.options = build_game(game, **config)
+        spec = self.game_spec
+        n_birds = spec.flock.n_birds
+        self.n_birds = n_birds
+        if self.options.obs_mode == "full":
+            self.observation_space = full_observation_space(n_birds, spec.max_steps)
+        else:
+            self.observation_space = relative_observation_space(n_birds)
+        self._batch = FlockBatch(
+            spec,
+            self.options,
+            1,
+            controller_agent=self._agent_side == "controller",
+            attacker_agent=self._agent_side == "attacker",
+        )
+        self._opponent = opponent
+        self._seeds: np.random.SeedSequence | None = None
+        self._episode = 0
+        self._done = True
+
+    # ------------------------------------------------------------------ gym API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Start a game.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds the episode and the ones after it (with ``seed=None``). The episode
+            with seed ``s`` is the game ``play_match(spec, ..., seed=s)`` plays: start
+            state, controller and attacker get the three streams of
+            :func:`~vformation_env.match.match_seeds`, the scripted opponent included.
+        options : dict, optional
+            ``{"state": FlockState}`` starts from that state instead of a drawn one (a
+            named RBG removal is applied to it); other keys are ignored.
+        """
+        super().reset(seed=seed)
+        if seed is not None or self._seeds is None:
+            self._seeds = np.random.SeedSequence(seed)
+            self._episode = 0
+        # the streams of match_seeds: children 3e, 3e + 1, 3e + 2 of the seed for the
+        # episode e after it (built one by one: only the ones used)
+        base = 3 * self._episode
+        self._episode += 1
+        # np_random is the generator of this episode's start state
+        self._np_random = np.random.default_rng(child_seed(self._seeds, base))
+        if self._opponent is not None:
+            side = 2 if self._agent_side == "controller" else 1
+            self._opponent.reset(seed=child_seed(self._seeds, base + side))
+        state = (options or {}).get("state")
+        if state is None:
+            pos, vel = draw_start_states(self.game_spec, self._np_random, 1, exact=True)
+            self._batch.start(FIRST, pos, vel)
+        else:
+            if not isinstance(state, FlockState) or state.n_birds != self.n_birds:
+                raise ValueError(
+                    f"options['state'] must be a FlockState of {self.n_birds} birds, got {state!r}"
+                )
+            self._batch.start(FIRST, state.pos[None], state.vel[None], state.alive[None])
+        self._after_start()
+        self._done = False
+        return self._batch.observe(0)
+
+    def _after_start(self) -> None:
+        """Hook: the controller env lets its scripted attacker remove birds here."""
+
+    def _finish(self, reward: float, terminated: bool, truncated: bool):
+        self._done = terminated or truncated
+        obs, info = self._batch.observe(0)
+        return obs, reward, terminated, truncated, info
+
+    def _check_running(self) -> None:
+        if self._done:
+            raise RuntimeError("the episode is over (or was never started): call reset()")
+
+    def render(self) -> None:
+        """No render modes yet (``metadata["render_modes"]`` is empty); returns None."""
+        return None
+
+    # ------------------------------------------------------------------ access
+    @property
+    def flock_state(self) -> FlockState:
+        """The current state of the flock (an immutable copy)."""
+        b = self._batch
+        return FlockState(b.pos[0], b.vel[0], b.alive[0])
+
+    @property
+    def full_observation(self) -> dict[str, Any]:
+        """The players' full observation of the current state, whatever ``obs_mode``."""
+        return self._batch.full_observation(0)
+
+
+class ControllerEnv(_OneSideEnv):
+    """The controller's side of a V-formation game: steer the flock into a V.
+
+    ## Description
+
+    ``B`` birds (default 7) fly in the plane; each step the agent accelerates each bird
+    (``v' = v + a``, ``x' = x + v' + d``) within the control bound
+    ``||a_i|| <= rho * ||v_i||``, while a scripted attacker may remove birds at the
+    start (RBG) or displace ``R`` birds by up to ``M`` during an attack window (RDG,
+    AMPC game). The agent wins when ``J < phi`` at a counted step (``J``: the paper's
+    fitness; see ``SPEC.md`` sections 1, 2 and 6). Games: ``"reach"`` (from a random
+    flock, no attacker), ``"remove_birds"``, ``"random_displacement"``,
+    ``"ampc_attack"``.
+
+    ## Action Space
+
+    ``action_mode="normalized"`` (default): ``Box(-1, 1, (2 B,), float32)``; bird
+    ``i``'s pair ``(u_x, u_y)`` (entries ``2 i, 2 i + 1``) is the acceleration
+    ``rho * ||v_i|| * (u_x, u_y)``, scaled back onto the bound when longer (in the
+    heading frame of the observation with ``obs_mode="relative"``).
+    ``action_mode="raw"``: accelerations ``Box(-inf, inf, (B, 2), float64)``, clipped
+    onto the bound. A removed bird's action is ignored.
+
+    ## Observation Space
+
+    ``obs_mode="full"`` (default): ``Dict`` with ``pos`` ``(B, 2)``, ``vel``
+    ``(B, 2)`` (float64, unbounded), ``alive`` ``MultiBinary(B)``, ``step``
+    ``Discrete(T + 1)``, ``phase`` ``Discrete(3)`` (0 removal due, 1 attack window,
+    2 free): the players' observation. ``obs_mode="relative"``: ``Box(-10, 10,
+    (5 B + 4,), float32)``, per bird ``[x, y, vx, vy, alive]`` relative to the
+    centroid in the mean-heading frame (positions / 3), then ``t / T`` and the
+    one-hot phase. Formulas: :mod:`vformation_env.spaces`.
+
+    ## Rewards
+
+    ``J(s_t) - J(s_{t+1})`` each step (the decrease of the cost), plus
+    ``outcome_bonus`` (default 1) at a win and minus it when the budget is spent. The
+    game is zero-sum: the attacker's reward is the negative.
+
+    ## Starting State
+
+    ``"reach"``: the authors' random flock (positions uniform in ``[0, 3]^2``, velocity
+    components in ``[0.25, 0.75]``, birds at least ``d_min`` apart). The other games: a
+    random ideal V (heading uniform, speed in ``[0.5, 1]``, leader in
+    ``[-10, 10]^2``). RBG then removes its birds before the first observation (named
+    birds, or the attacker player's choice at ``t = 0``).
+
+    ## Episode End
+
+    * Termination: ``J < phi`` at a counted step (``t >= 0``; ``t >= 20`` in the
+      displacement games). If the start state already is one (e.g. a wing tip
+      removed), the first ``step`` ends the episode without moving the flock. Also
+      terminated (a loss) if a bird stops dead.
+    * Truncation: the budget is spent, ``t = m`` (40) or ``t = attack_steps +
+      recovery_steps`` (20 + 20).
+
+    ``info``: ``t``, ``J``, ``vm``, ``cv``, ``ub``, ``collisions`` (this step),
+    ``total_collisions``, ``outcome`` (``"running"``, ``"controller"`` or
+    ``"attacker"``), ``convergence_step`` (steps from the start of the counted window
+    to the win; -1 until won) and ``phase``.
+
+    ## Arguments
+
+    =====================  ===============  ================  ===================================
+    parameter              type             default           description
+    =====================  ===============  ================  ===================================
+    ``game``               str or GameSpec  ``"reach"``       the game (a ``make_game_spec`` name)
+    ``attacker``           Player or None   None              the scripted attacker (required
+                                                              when the game gives it a move)
+    ``render_mode``        None             None              no render modes yet
+    ``obs_mode``           str              ``"full"``        ``"full"`` or ``"relative"``
+    ``action_mode``        str              ``"normalized"``  ``"normalized"`` or ``"raw"``
+    ``outcome_bonus``      float            1.0               reward at the outcome, ``>= 0``
+    ``m``, ``removed``,    see the game     the paper's       game parameters
+    ``M``, ``R``, ...                                         (:mod:`vformation_env.games`)
+    ``n_birds``, ``phi``,  see FlockConfig  the paper's       flock constants
+    ``rho``, ...                                              (:class:`~vformation_env.FlockConfig`)
+    =====================  ===============  ================  ===================================
+
+    ## Vectorized environment
+
+    :class:`~vformation_env.vector_env.FlockVectorEnv` steps ``K`` flocks in one
+    compiled call (``gymnasium.make_vec("vformation/Reach-v0", num_envs=K)``).
+
+    ## Version History
+
+    * v0: initial version.
+
+    Examples
+    --------
+    >>> import vformation_env
+    >>> env = vformation_env.ControllerEnv("reach", m=10)
+    >>> obs, info = env.reset(seed=0)
+    >>> sorted(obs)
+    ['alive', 'phase', 'pos', 'step', 'vel']
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> info["t"]
+    1
+    """
+
+    _agent_side = "controller"
+
+    def __init__(
+        self,
+        game: str | GameSpec = "reach",
+        attacker: Any = None,
+        *,
+        render_mode: str | None = None,
+        **config: Any,
+    ) -> None:
+        super().__init__(game, attacker, render_mode, config)
+        spec = self.game_spec
+        needs_attacker = attacker_action_space(spec, "raw") is not None
+        if needs_attacker and attacker is None:
+            raise ValueError(
+                f"game {spec.name!r} gives the attacker a move: pass an attacker player"
+            )
+        if attacker is not None:
+            _check_player(attacker, "attacker")
+        self.attacker = attacker
+        self.action_space = controller_action_space(self.n_birds, self.options.action_mode)
+        self._act_shape = self.action_space.shape
+        self._acc_shape = (1, self.n_birds, 2)
+        self._disp_shape = (self.n_birds, 2)
+        self._displaces = spec.attack_window > 0 and spec.displaced_per_step > 0
+
+    def _after_start(self) -> None:
+        b = self._batch
+        if b.pending[0]:
+            mask, _ = self.attacker.act(b.full_observation(0))
+            birds = np.flatnonzero(np.asarray(mask).reshape(-1) > 0)
+            b.remove(0, birds)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Apply the agent's accelerations (and the attacker's move); see the class doc."""
+        self._check_running()
+        acc = as_action("action", action, self._act_shape).reshape(self._acc_shape)
+        b = self._batch
+        disp = None
+        if self._displaces and b.attacking(0):
+            move, _ = self.attacker.act(b.full_observation(0))
+            disp = as_action("the attacker player's displacement", move, self._disp_shape)
+            disp = disp.reshape(self._acc_shape)
+        b.advance(acc, disp)
+        reward, flags = b.floats[0, 4], b.ints[0]
+        return self._finish(float(reward), bool(flags[5]), bool(flags[6]))
+
+
+class AttackerEnv(_OneSideEnv):
+    """The attacker's side of a V-formation game: keep a scripted controller out of a V.
+
+    ## Description
+
+    The same games as :class:`ControllerEnv` seen from the attacker, against a
+    scripted controller (the registered ``vformation/AttackAMPC-v0`` plays against
+    the AMPC controller). In the displacement games (``"random_displacement"``,
+    ``"ampc_attack"``; the default is ``"ampc_attack"``) the agent displaces birds at
+    every step of the attack window ``t < attack_steps``; afterwards the game goes on
+    until the controller wins or its budget is spent, and the agent's actions are
+    ignored. In ``"remove_birds"`` with ``removed=None`` the agent's first action
+    chooses the ``R`` birds removed at ``t = 0`` (that step applies no acceleration and
+    keeps ``t = 0``); its later actions are ignored.
+
+    ## Action Space
+
+    Displacement games, ``action_mode="normalized"`` (default): ``Box(-1, 1, (2 B,),
+    float32)``, ``d_i = M * (u_x, u_y)``; ``"raw"``: ``Box(-M, M, (B, 2), float64)``.
+    Either way the displacements are then projected onto the ``R`` birds with the
+    largest displacements and magnitude ``M``. Remove-birds game: ``Box(-1, 1, (B,),
+    float32)`` scores; the ``R`` birds in the flock with the highest scores are removed.
+
+    ## Observation Space
+
+    As :class:`ControllerEnv` (``obs_mode="full"`` or ``"relative"``).
+
+    ## Rewards
+
+    The negative of the controller's: ``J(s_{t+1}) - J(s_t)`` per step (for the
+    removal, ``J`` after minus ``J`` before), ``+outcome_bonus`` when the controller's
+    budget is spent without a V, ``-outcome_bonus`` when the controller wins.
+
+    ## Starting State
+
+    A random ideal V (heading uniform, speed in ``[0.5, 1]``, leader in
+    ``[-10, 10]^2``).
+
+    ## Episode End
+
+    * Termination: the controller wins (``J < phi`` at a counted step).
+    * Truncation: the controller's budget is spent.
+
+    ``info`` as :class:`ControllerEnv`.
+
+    ## Arguments
+
+    ==================  ==================  ==================  ============================
+    parameter           type                default             description
+    ==================  ==================  ==================  ============================
+    ``game``            str or GameSpec     ``"ampc_attack"``   a game with an attacker move
+    ``controller``      Player              required            the scripted controller
+    ``render_mode``     None                None                no render modes yet
+    ``obs_mode``,                                               as :class:`ControllerEnv`
+    ``action_mode``,
+    ``outcome_bonus``,
+    game and flock
+    parameters
+    ==================  ==================  ==================  ============================
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    _agent_side = "attacker"
+
+    def __init__(
+        self,
+        game: str | GameSpec = "ampc_attack",
+        controller: Any = None,
+        *,
+        render_mode: str | None = None,
+        **config: Any,
+    ) -> None:
+        super().__init__(game, controller, render_mode, config)
+        if controller is None:
+            raise ValueError("AttackerEnv needs a controller player")
+        _check_player(controller, "controller")
+        self.controller = controller
+        space = attacker_action_space(self.game_spec, self.options.action_mode)
+        if space is None:
+            raise ValueError(
+                f"the attacker has no move in game {self.game_spec.name!r} as configured "
+                "(for remove_birds pass removed=None so that the attacker chooses)"
+            )
+        self.action_space = space
+        self._act_shape = space.shape
+        self._acc_shape = (1, self.n_birds, 2)
+        self._removes = self.game_spec.removes_birds
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Apply the agent's move and the controller's accelerations; see the class doc."""
+        self._check_running()
+        move = as_action("action", action, self._act_shape)
+        b = self._batch
+        if self._removes:
+            if not np.all(np.isfinite(move)):
+                raise ValueError("the attacker's action contains NaN or infinite values")
+            if b.pending[0]:
+                reward = -b.remove(0, b.removal_from_scores(0, move))
+                won = bool(b.clock[0, 1] == 1)
+                return self._finish(reward, won, False)
+            disp = None
+        else:
+            disp = move.reshape(self._acc_shape)
+        acc, _ = self.controller.act(b.full_observation(0))
+        acc = as_action("the controller player's acceleration", acc, (self.n_birds, 2))
+        b.advance(acc.reshape(self._acc_shape), disp)
+        reward, flags = b.floats[0, 4], b.ints[0]
+        return self._finish(-float(reward), bool(flags[5]), bool(flags[6]))

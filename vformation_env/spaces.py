@@ -1,0 +1,248 @@
+"""Observation and action spaces of the environments, and the learning view.
+
+Two observation modes (``obs_mode``), the same for every environment and both agents
+(the games are of full information: controller and attacker see the same thing):
+
+* ``"full"`` (default): the *full observation* of :mod:`vformation_env.players`, what
+  scripted players act on. A :class:`gymnasium.spaces.Dict`:
+
+  =========  ===========================  =====================================
+  key        space                        meaning
+  =========  ===========================  =====================================
+  ``pos``    ``Box(-inf, inf, (B, 2))``   positions (float64)
+  ``vel``    ``Box(-inf, inf, (B, 2))``   velocities, length per step (float64)
+  ``alive``  ``MultiBinary(B)``           1 for the birds still in the flock
+  ``step``   ``Discrete(T + 1)``          time index ``t`` (``T``: the budget)
+  ``phase``  ``Discrete(3)``              0 removal due, 1 attack window, 2 free
+  =========  ===========================  =====================================
+
+  A removed bird keeps flying with its last velocity (no player acts on it and it takes
+  no part in ``J``); its ``pos``/``vel`` entries stay the true ones, ``alive`` says 0.
+
+* ``"relative"``: a flat float32 ``Box(-10, 10, (5 B + 4,))`` for learning, invariant
+  to where the flock is and where it heads. With ``F`` the birds in the flock,
+  ``c = mean_F x_i`` (centroid), ``vbar = mean_F v_i`` and ``Q`` the rotation by
+  ``-atan2(vbar_y, vbar_x)`` (the mean heading becomes the ``+x`` axis; ``Q = I`` if
+  ``vbar = 0``), bird ``i`` fills entries ``5 i .. 5 i + 4``:
+
+  ====  ==================================  =======================================
+  k     entry ``5 i + k``                   removed bird
+  ====  ==================================  =======================================
+  0, 1  ``Q (x_i - c) / POS_SCALE``         0
+  2, 3  ``Q v_i / VEL_SCALE``               0
+  4     1 (in the flock)                    0
+  ====  ==================================  =======================================
+
+  followed by ``t / T`` and the one-hot phase (3 entries). ``POS_SCALE = 3`` (a
+  7-bird V then lies within about ``[-2, 2]``), ``VEL_SCALE = 1``;
+  every entry is clipped into ``[-10, 10]``. Actions of an agent observing this view
+  are read in the same heading frame (rotated back by ``Q^T``), see below.
+
+Action modes (``action_mode``) of the agents (scripted opponents always act in the
+players' raw world-frame units):
+
+* ``"normalized"`` (default, what Stable-Baselines3 learns): the controller's action
+  is a float32 ``Box(-1, 1, (2 B,))``; bird ``i``'s pair ``u_i`` gives
+  ``a_i = rho * ||v_i|| * Q^T u_i``, scaled back onto the control bound
+  ``||a_i|| <= rho ||v_i||`` if ``||u_i|| > 1`` (the corners of the square). The
+  attacker's displacement action is the same box, ``d_i = M * Q^T u_i``; it is then
+  projected by :func:`~vformation_env.games.project_displacement` (the ``R`` birds
+  with the largest displacements, each at most ``M``).
+* ``"raw"``: accelerations ``(B, 2)`` float64 (``Box(-inf, inf)``) clipped onto the
+  bound, and displacements ``(B, 2)`` in ``Box(-M, M)`` projected as above: the units
+  of :mod:`vformation_env.players`.
+
+``Q = I`` in the ``"full"`` observation mode. In the remove-birds game (when the
+attacker chooses the birds) the attacker's action is a float32 ``Box(-1, 1, (B,))``
+of scores in both modes: at ``t = 0`` the ``R`` birds in the flock with the highest
+scores are removed (ties: lower index first), so a player's 0/1 removal mask with
+``R`` ones removes exactly those birds. Actions outside a box are not an error: the
+bound and the projection apply anyway. NaN, infinite values or a wrong shape raise
+:class:`ValueError`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from vformation_env.fitness import as_flock_arrays
+from vformation_env.games import GameSpec
+
+__all__ = [
+    "OBS_CLIP",
+    "POS_SCALE",
+    "VEL_SCALE",
+    "attacker_action_space",
+    "controller_action_space",
+    "full_observation_space",
+    "relative_observation",
+    "relative_observation_size",
+    "relative_observation_space",
+]
+
+#: Length unit of the relative positions.
+POS_SCALE = 3.0
+#: Unit of the relative velocities.
+VEL_SCALE = 1.0
+#: Every entry of the relative view is clipped into ``[-OBS_CLIP, OBS_CLIP]``.
+OBS_CLIP = 10.0
+
+OBS_MODES = ("full", "relative")
+ACTION_MODES = ("normalized", "raw")
+
+
+def relative_observation_size(n_birds: int) -> int:
+    """Length ``5 B + 4`` of the relative view."""
+    return 5 * n_birds + 4
+
+
+def full_observation_space(n_birds: int, max_steps: int) -> spaces.Dict:
+    """The Dict space of the full observation (see the module docstring)."""
+    return spaces.Dict(
+        {
+            "pos": spaces.Box(-np.inf, np.inf, (n_birds, 2), dtype=np.float64),
+            "vel": spaces.Box(-np.inf, np.inf, (n_birds, 2), dtype=np.float64),
+            "alive": spaces.MultiBinary(n_birds),
+            "step": spaces.Discrete(max_steps + 1),
+            "phase": spaces.Discrete(3),
+        }
+    )
+
+
+def relative_observation_space(n_birds: int) -> spaces.Box:
+    """The float32 Box of the relative view, shape ``(5 B + 4,)``."""
+    size = relative_observation_size(n_birds)
+    return spaces.Box(-OBS_CLIP, OBS_CLIP, (size,), dtype=np.float32)
+
+
+def controller_action_space(n_birds: int, action_mode: str) -> spaces.Box:
+    """The controller's action space in ``action_mode`` (see the module docstring)."""
+    if action_mode == "normalized":
+        return spaces.Box(-1.0, 1.0, (2 * n_birds,), dtype=np.float32)
+    return spaces.Box(-np.inf, np.inf, (n_birds, 2), dtype=np.float64)
+
+
+def attacker_action_space(spec: GameSpec, action_mode: str) -> spaces.Box | None:
+    """The attacker's action space in the game ``spec``; None if it has no move.
+
+    Scores ``(B,)`` when it chooses the birds of an RBG, displacements otherwise.
+    """
+    n_birds = spec.flock.n_birds
+    if spec.removes_birds:
+        if getattr(spec, "removed", None) is not None:
+            return None
+        return spaces.Box(-1.0, 1.0, (n_birds,), dtype=np.float32)
+    if spec.attack_window == 0 or spec.displaced_per_step == 0:
+        return None
+    if action_mode == "normalized":
+        return spaces.Box(-1.0, 1.0, (2 * n_birds,), dtype=np.float32)
+    bound = spec.displacement_bound
+    return spaces.Box(-bound, bound, (n_birds, 2), dtype=np.float64)
+
+
+@numba.njit(cache=True, nogil=True)
+def relative_view_kernel(pos, vel, alive, t_frac, phase, out, frame):
+    """Compiled relative view of one flock (no validation).
+
+    ``pos``, ``vel`` float64 ``(B, 2)``, ``alive`` bool ``(B,)``; writes the view into
+    ``out`` (float32 ``(5 B + 4,)``) and the unit mean heading ``(cos, sin)`` into
+    ``frame`` (float64 ``(2,)``).
+    """
+    n_birds = pos.shape[0]
+    cx = 0.0
+    cy = 0.0
+    mvx = 0.0
+    mvy = 0.0
+    n_alive = 0
+    for i in range(n_birds):
+        if alive[i]:
+            n_alive += 1
+            cx += pos[i, 0]
+            cy += pos[i, 1]
+            mvx += vel[i, 0]
+            mvy += vel[i, 1]
+    c = 1.0
+    s = 0.0
+    if n_alive > 0:
+        cx /= n_alive
+        cy /= n_alive
+        norm = math.sqrt(mvx * mvx + mvy * mvy)
+        if norm > 0.0:
+            c = mvx / norm
+            s = mvy / norm
+    frame[0] = c
+    frame[1] = s
+    for i in range(n_birds):
+        base = 5 * i
+        if alive[i]:
+            dx = pos[i, 0] - cx
+            dy = pos[i, 1] - cy
+            px = (c * dx + s * dy) / POS_SCALE
+            py = (c * dy - s * dx) / POS_SCALE
+            vx = (c * vel[i, 0] + s * vel[i, 1]) / VEL_SCALE
+            vy = (c * vel[i, 1] - s * vel[i, 0]) / VEL_SCALE
+            out[base] = min(max(px, -OBS_CLIP), OBS_CLIP)
+            out[base + 1] = min(max(py, -OBS_CLIP), OBS_CLIP)
+            out[base + 2] = min(max(vx, -OBS_CLIP), OBS_CLIP)
+            out[base + 3] = min(max(vy, -OBS_CLIP), OBS_CLIP)
+            out[base + 4] = 1.0
+        else:
+            for k in range(5):
+                out[base + k] = 0.0
+    tail = 5 * n_birds
+    out[tail] = min(max(t_frac, -OBS_CLIP), OBS_CLIP)
+    for k in range(3):
+        out[tail + 1 + k] = 1.0 if phase == k else 0.0
+
+
+def relative_observation(
+    pos: ArrayLike,
+    vel: ArrayLike,
+    alive: ArrayLike | None = None,
+    step: int = 0,
+    max_steps: int = 1,
+    phase: int = 2,
+) -> NDArray[np.float32]:
+    """The relative (learning) view of one flock, as the environments compute it.
+
+    Parameters
+    ----------
+    pos, vel : array_like, shape ``(B, 2)``
+    alive : array_like of bool, shape ``(B,)``, optional
+        Default: every bird.
+    step : int
+        Time index ``t``.
+    max_steps : int
+        The game's budget ``T`` (``t / T`` is the step fraction), ``>= 1``.
+    phase : int
+        0, 1 or 2 (:data:`~vformation_env.players.PHASE_REMOVE` ...).
+
+    Returns
+    -------
+    ndarray of float32, shape ``(5 B + 4,)``
+        See the module docstring for the layout.
+    """
+    pos_a, vel_a, alive_a = as_flock_arrays(pos, vel, alive, min_birds=1)
+    if pos_a.ndim != 2:
+        raise ValueError(f"pos must have shape (B, 2), got {pos_a.shape}")
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    if phase not in (0, 1, 2):
+        raise ValueError(f"phase must be 0, 1 or 2, got {phase!r}")
+    out = np.empty(relative_observation_size(pos_a.shape[0]), dtype=np.float32)
+    frame = np.empty(2)
+    relative_view_kernel(
+        np.ascontiguousarray(pos_a),
+        np.ascontiguousarray(vel_a),
+        np.ascontiguousarray(alive_a),
+        float(step) / max_steps,
+        int(phase),
+        out,
+        frame,
+    )
+    return out

@@ -1,0 +1,276 @@
+"""A Gymnasium vector environment of the controller's side: ``K`` flocks in one call.
+
+:class:`FlockVectorEnv` advances ``K`` independent games with one compiled call (the
+step of :class:`~vformation_env.env_core.FlockBatch`, on all of numba's threads), so
+that ``gymnasium.make_vec("vformation/Reach-v0", num_envs=1024)`` costs about a
+microsecond per flock and step. Spaces, rewards, the episode end and ``info`` are
+those of :class:`~vformation_env.gym_envs.ControllerEnv` with the same options.
+
+Opponents. A scripted player per flock would put a Python loop on the hot path, so
+the vector environment plays only games whose attacker it can batch itself:
+
+* ``"reach"``: no attacker;
+* ``"remove_birds"``: named birds (``removed=(2,)``, the default), or with
+  ``removed=None`` ``R`` birds drawn uniformly at random in each flock at ``t = 0``;
+* ``"random_displacement"``: the RDG attacker (``SPEC.md`` section 6), batched: at
+  each step of the attack window ``R`` birds drawn at random in each flock, each
+  displaced by a magnitude ``~U[0, M]`` at an angle ``~U[0, 2 pi]``.
+
+``"ampc_attack"`` needs a planning attacker per flock: use
+``gymnasium.make_vec(id, num_envs, vectorization_mode="sync")`` (one
+:class:`~vformation_env.gym_envs.ControllerEnv` per flock) for it, or for any
+attacker given by name. The built-in attackers draw from the vector environment's
+generator, so a flock's episodes are reproducible from the seed of ``reset`` (for a
+given ``num_envs``), but not the same as the single environment's with a scripted
+``"random"`` attacker.
+
+Autoreset: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default): after a flock's
+episode ends, the next ``step`` resets it and ignores its action; that step returns
+the first observation of the new episode, reward 0 and both flags False.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from vformation_env.env_core import OUTCOMES, FlockBatch, as_action, build_game, draw_start_states
+from vformation_env.games import GameSpec
+from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
+from vformation_env.spaces import (
+    controller_action_space,
+    full_observation_space,
+    relative_observation_space,
+)
+
+__all__ = [
+    "FlockVectorEnv",
+    "make_random_displacement_vector_env",
+    "make_reach_vector_env",
+    "make_remove_birds_vector_env",
+]
+
+SUPPORTED_GAMES = ("reach", "remove_birds", "random_displacement")
+_OUTCOMES = np.array(OUTCOMES)
+
+
+class FlockVectorEnv(VectorEnv):
+    """``K`` games of the controller's side, stepped together (see the module docstring).
+
+    Parameters
+    ----------
+    num_envs : int
+        ``K >= 1``.
+    game : str or GameSpec, default "reach"
+        ``"reach"``, ``"remove_birds"`` or ``"random_displacement"``.
+    render_mode : None
+        No render modes yet.
+    parallel : bool, default True
+        Step the flocks on all of numba's threads (``numba.set_num_threads`` sets
+        how many). On a machine whose cores are already busy (other processes, a
+        learner's own threads) the threads wait on each other: with numba's OpenMP
+        layer one step was measured 5 times slower than ``parallel=False`` on 2
+        loaded cores; use ``parallel=False`` there, or ``OMP_WAIT_POLICY=passive``.
+    **config
+        ``obs_mode``, ``action_mode``, ``outcome_bonus``, game parameters and flock
+        constants, as for :class:`~vformation_env.gym_envs.ControllerEnv`.
+
+    Notes
+    -----
+    Observations are batched along a first axis: ``(K, 5 B + 4)`` in the relative
+    mode, a dict of ``(K, ...)`` arrays in the full mode. ``info`` holds ``(K,)``
+    arrays ``t``, ``J``, ``vm``, ``cv``, ``ub``, ``collisions``,
+    ``total_collisions``, ``convergence_step``, ``phase`` and ``outcome``, each with
+    its ``_key`` mask (all True).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": [], "render_fps": 10}
+
+    def __init__(
+        self,
+        num_envs: int,
+        game: str | GameSpec = "reach",
+        *,
+        render_mode: str | None = None,
+        parallel: bool = True,
+        **config: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None (no render modes yet), got {render_mode!r}")
+        if "opponent" in config or "opponent_options" in config:
+            raise ValueError(
+                "the vector environment plays its built-in attacker; opponent= is for "
+                "gymnasium.make or gymnasium.make_vec(..., vectorization_mode='sync')"
+            )
+        self.render_mode = None
+        self.game_spec, self.options = build_game(game, **config)
+        spec = self.game_spec
+        if spec.name not in SUPPORTED_GAMES:
+            raise ValueError(
+                f"the vector environment supports the games {SUPPORTED_GAMES}, not "
+                f"{spec.name!r} (its attacker plans per flock): use "
+                "gymnasium.make_vec(..., vectorization_mode='sync')"
+            )
+        self.num_envs = int(num_envs)
+        n_birds = spec.flock.n_birds
+        self.n_birds = n_birds
+        if self.options.obs_mode == "full":
+            self.single_observation_space = full_observation_space(n_birds, spec.max_steps)
+        else:
+            self.single_observation_space = relative_observation_space(n_birds)
+        self.single_action_space = controller_action_space(n_birds, self.options.action_mode)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._batch = FlockBatch(spec, self.options, self.num_envs, parallel=parallel)
+        self._act_shape = (self.num_envs, *self.single_action_space.shape)
+        self._acc_shape = (self.num_envs, n_birds, 2)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._all = np.ones(self.num_envs, dtype=bool)
+        self._random_removal = spec.removes_birds and getattr(spec, "removed", None) is None
+        self._displaces = spec.attack_window > 0 and spec.displaced_per_step > 0
+        self._attack_window = spec.attack_window
+        self._started = False
+
+    # ------------------------------------------------------------------ episodes
+    def _start(self, idx: np.ndarray) -> None:
+        spec = self.game_spec
+        pos, vel = draw_start_states(spec, self.np_random, idx.size)
+        b = self._batch
+        b.start(idx, pos, vel)
+        if self._random_removal:
+            keys = self.np_random.random((idx.size, self.n_birds))
+            birds = np.argsort(keys, axis=1)[:, : spec.n_remove]  # type: ignore[attr-defined]
+            b.remove_many(idx, birds)
+
+    def _displacements(self, active: np.ndarray) -> np.ndarray | None:
+        """The batched RDG attacker's move for the flocks in their attack window."""
+        b = self._batch
+        spec = self.game_spec
+        idx = np.flatnonzero(active & (b.clock[:, 0] < spec.attack_window))
+        if idx.size == 0:
+            return None
+        n_disp = min(spec.displaced_per_step, self.n_birds)
+        rng = self.np_random
+        keys = rng.random((idx.size, self.n_birds))
+        keys[~b.alive[idx]] = 2.0  # removed birds last (none in the RDG)
+        chosen = np.argsort(keys, axis=1)[:, :n_disp]
+        mag = rng.uniform(0.0, spec.displacement_bound, (idx.size, n_disp))
+        ang = rng.uniform(0.0, 2.0 * math.pi, (idx.size, n_disp))
+        disp = np.zeros(self._acc_shape)
+        rows = idx[:, None]
+        disp[rows, chosen, 0] = mag * np.cos(ang)
+        disp[rows, chosen, 1] = mag * np.sin(ang)
+        return disp
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Start every flock; ``seed`` seeds the batch's one generator (start states and
+        built-in attackers). ``options`` are ignored."""
+        super().reset(seed=seed)
+        self._start(np.arange(self.num_envs))
+        self._autoreset[:] = False
+        self._started = True
+        phases = self._phases()
+        return self._observations(phases), self._infos(phases)
+
+    def step(self, actions: Any):
+        """Advance every flock (resetting those whose episode ended at the last step).
+
+        Parameters
+        ----------
+        actions : array_like
+            Shape ``(K, 2 B)`` (normalized) or ``(K, B, 2)`` (raw).
+
+        Returns
+        -------
+        observations, rewards, terminations, truncations, infos
+            Rewards ``(K,)`` float64, flags ``(K,)`` bool.
+        """
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        acc = as_action("actions", actions, self._act_shape).reshape(self._acc_shape)
+        b = self._batch
+        restart = np.flatnonzero(self._autoreset)
+        active = None
+        if restart.size:
+            active = ~self._autoreset
+            self._start(restart)
+        disp = None
+        if self._displaces:
+            disp = self._displacements(self._all if active is None else active)
+        b.advance(acc, disp, active)
+        terminated = b.terminated
+        truncated = b.truncated
+        self._autoreset = terminated | truncated
+        phases = self._phases()
+        return (
+            self._observations(phases),
+            b.reward.copy(),
+            terminated,
+            truncated,
+            self._infos(phases),
+        )
+
+    def _phases(self) -> np.ndarray:
+        b = self._batch
+        phases = np.where(b.clock[:, 0] < self._attack_window, PHASE_ATTACK, PHASE_FREE)
+        phases[b.pending] = PHASE_REMOVE
+        return phases
+
+    def _observations(self, phases: np.ndarray) -> Any:
+        b = self._batch
+        if b.relative:
+            return b.rel.copy()
+        return {
+            "pos": b.pos.copy(),
+            "vel": b.vel.copy(),
+            "alive": b.alive.astype(np.int8),
+            "step": b.clock[:, 0].copy(),
+            "phase": phases,
+        }
+
+    def _infos(self, phases: np.ndarray) -> dict[str, Any]:
+        b = self._batch
+        info: dict[str, Any] = {
+            "t": b.clock[:, 0].copy(),
+            "J": b.fit[:, 0].copy(),
+            "vm": b.fit[:, 1].copy(),
+            "cv": b.fit[:, 2].copy(),
+            "ub": b.fit[:, 3].copy(),
+            "collisions": b.hits.copy(),
+            "total_collisions": b.clock[:, 3].copy(),
+            "convergence_step": b.clock[:, 2].copy(),
+            "phase": phases.copy(),
+            "outcome": _OUTCOMES[b.clock[:, 1]],
+        }
+        mask = np.ones(self.num_envs, dtype=bool)
+        for key in list(info):
+            info["_" + key] = mask
+        return info
+
+    def render(self) -> None:
+        """No render modes yet; returns None."""
+        return None
+
+
+def make_reach_vector_env(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
+    """Vector entry point of ``vformation/Reach-v0``."""
+    return FlockVectorEnv(num_envs, "reach", **config)
+
+
+def make_remove_birds_vector_env(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
+    """Vector entry point of ``vformation/RemoveBirds-v0``."""
+    return FlockVectorEnv(num_envs, "remove_birds", **config)
+
+
+def make_random_displacement_vector_env(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
+    """Vector entry point of ``vformation/RandomDisplacement-v0``."""
+    return FlockVectorEnv(num_envs, "random_displacement", **config)
