@@ -158,9 +158,9 @@ def test_invalid_construction_errors():
     with pytest.raises(ValueError, match="game must be one of"):
         vf.parallel_env("chess")
     with pytest.raises(ValueError, match="render_mode"):
-        vf.ControllerEnv("reach", render_mode="human")
+        vf.ControllerEnv("reach", render_mode="ansi")
     with pytest.raises(ValueError, match="render_mode"):
-        vf.parallel_env("reach", render_mode="rgb_array")
+        vf.parallel_env("reach", render_mode="rgb_array_list")
     with pytest.raises(ValueError, match="pass an attacker player"):
         vf.ControllerEnv("random_displacement")
     with pytest.raises(ValueError, match="role 'controller'"):
@@ -211,7 +211,8 @@ def test_agents_per_game():
     assert env.action_space("attacker").shape == (14,)
     assert vf.parallel_env("rbg", removed=None).action_space("attacker").shape == (7,)
     assert vf.parallel_env("rdg", action_mode="raw").action_space("attacker").high.max() == 0.5
-    assert env.metadata["name"] == "vformation_v0" and env.metadata["render_modes"] == []
+    assert env.metadata["name"] == "vformation_v0"
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
 
 
 # --------------------------------------------------------------------- Gymnasium
@@ -769,3 +770,54 @@ def test_vector_env_seeding_and_relative_mode():
         a.step(np.full((5, 14), np.nan))
     with pytest.raises(ValueError, match="shape"):
         a.step(np.zeros((4, 14)))
+
+
+# --------------------------------------------------------------- applied displacement
+@pytest.mark.parametrize("parallel", [False, True])
+def test_batch_keeps_the_applied_displacement_of_the_last_step(parallel):
+    # what a rendered frame draws: the displacement after the projection onto R birds
+    # and magnitude M, exactly Game.step's, zero outside the attack window
+    spec, options = build_game(
+        "rdg", M=0.8, R=2, attack_steps=2, recovery_steps=3, action_mode="raw"
+    )
+    rng = np.random.default_rng(5)
+    n = 6
+    pos = rng.uniform(0, 4, (n, 7, 2))
+    vel = rng.uniform(0.3, 1, (n, 7, 2))
+    alive = rng.random((n, 7)) > 0.2
+    batch = FlockBatch(spec, options, n, attacker_agent=True, parallel=parallel)
+    batch.start(np.arange(n), pos, vel, alive)
+    assert batch.disp.shape == (n, 7, 2) and not batch.disp.any()
+    acc = rng.normal(0, 0.1, (n, 7, 2))
+    disp = rng.normal(size=(n, 7, 2))
+    batch.advance(acc, disp)
+    for k in range(n):
+        game = Game(spec)
+        game.reset(state=FlockState(pos[k], vel[k], alive[k]))
+        out = game.step(acc[k], disp[k])
+        np.testing.assert_array_equal(batch.disp[k], out.displacement)
+        assert (np.linalg.norm(batch.disp[k], axis=1) > 0).sum() == 2
+    active = np.ones(n, dtype=bool)
+    active[0] = False  # a flock that does not step (being reset) has none
+    batch.advance(acc, disp, active)
+    assert not batch.disp[0].any() and batch.disp[1:].any()
+    batch.start(np.array([1]), pos[1:2], vel[1:2])  # a new episode has none
+    assert not batch.disp[1].any() and batch.disp[2:].any()
+    batch.advance(acc, disp)  # from t = 1 (flock 0), 0 (flock 1) and 2: the window is over
+    assert batch.disp[0].any() and batch.disp[1].any() and not batch.disp[2:].any()
+
+
+def test_env_displacement_of_the_step_is_the_one_play_match_applied():
+    spec = make_game_spec("rdg", M=0.75, attack_steps=4, recovery_steps=2)
+    applied = []
+    play_match(
+        spec, SteerController(), RandomAttacker(spec), seed=9,
+        on_step=lambda outcome, c, a: applied.append(outcome.displacement.copy()),
+    )  # fmt: skip
+    agent = SteerController()
+    agent.reset(seed=match_seeds(9)[1])
+    env = vf.ControllerEnv(spec, RandomAttacker(spec), action_mode="raw")
+    obs, _ = env.reset(seed=9)
+    for want in applied:
+        obs, *_ = env.step(agent.act(obs)[0])
+        np.testing.assert_array_equal(env._batch.disp[0], want)

@@ -5,6 +5,8 @@ Subcommands (``vformation COMMAND --help`` for each, with examples)::
     vformation play       one game, step by step (J and its parts, the horizon)
     vformation smc        N i.i.d. games of one experiment, resumable, with intervals
     vformation reproduce  the paper's Tables 1-3, each row beside the paper's numbers
+    vformation render     one game drawn: PNG frames (--out DIR) and/or a GIF/MP4 (--save)
+    vformation plot       figures from the SMC store: success, durations, horizons
 
 Adding a subcommand: write ``add_NAME_command(subparsers)`` in your own module — it
 calls ``subparsers.add_parser(...)`` and sets ``handler=`` (a function ``args -> int``
@@ -31,6 +33,15 @@ JSON output (``--json``; rates are fractions in ``[0, 1]``, a missing mean is ``
   success_percent, duration, horizon}, paper_success, paper_interval, paper_in_ci,
   ours_in_paper_interval, verdict, config_id, experiment}``
   (see :class:`vformation.experiments.RowResult`).
+* ``render``: ``label``, ``experiment``, ``seed``, ``index``, the run record, ``frames``
+  (states drawn, ``steps + 1``), ``size`` (``[width, height]``), ``out``, ``files`` (the
+  PNGs written) and ``saved`` (the animation, or ``null``).
+* ``plot``: ``plot`` (the kind) and ``out`` (the figure); ``success``: ``rows`` of
+  ``{label, runs, wins, success_rate, ci_low, ci_high, paper_success, config_id}``;
+  ``durations``: ``rows`` of ``{label, runs, wins, mean_duration, paper_duration,
+  config_id}``; ``horizons``: ``game``, ``horizons`` (one per step shown),
+  ``mean_horizon``, ``stopped_steps`` (trailing steps of horizon 0 left out) and ``J``
+  (``t = 0 ..``, or ``null`` for a stored game).
 
 Exit status: 0 on success; 2 for bad input (a one-line message, no traceback; ``--debug``
 shows it); 1 when something the command needs is missing (Pillow, Ray); 130 when
@@ -41,11 +52,13 @@ resumes).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -734,12 +747,538 @@ def add_reproduce_command(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=_reproduce)
 
 
+# ------------------------------------------------------------------------- render
+def _size(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    try:
+        size = (int(width), int(height))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be WIDTHxHEIGHT, e.g. 640x480, got {text!r}"
+        ) from None
+    if not sep or not all(64 <= s <= 8192 for s in size):
+        raise argparse.ArgumentTypeError(
+            f"must be WIDTHxHEIGHT with sides in [64, 8192], got {text!r}"
+        )
+    return size
+
+
+def _check_animation_path(path: str | None, flag: str) -> None:
+    if path is None:
+        return
+    from vformation_env.animation import ANIMATION_FORMATS
+
+    if Path(path).suffix.lower() not in ANIMATION_FORMATS:
+        raise UsageError(f"{flag} must end in {' or '.join(ANIMATION_FORMATS)}, got {path}")
+
+
+def _played_states(exp: Experiment, seed: int, index: int):
+    """Play game ``index`` of the sample with master seed ``seed``; returns the game and
+    its states ``(pos, vel, alive, disp, info)`` at ``t = 0 .. steps``."""
+    from vformation_env.animation import EpisodeRecorder
+    from vformation_env.match import play_match
+
+    spec, controller, attacker = exp.build()
+    recorder = EpisodeRecorder()
+    game = play_match(spec, controller, attacker, game_seed_sequence(seed, index), on_step=recorder)
+    start = _start_state(spec, game_seed_sequence(seed, index), game.removed)
+    terms = start.fitness(spec.flock)
+    first = {"t": 0, "J": float(terms.J), "vm": float(terms.vm), "cv": float(terms.cv),
+             "ub": float(terms.ub)}  # fmt: skip
+    return spec, game, [(start.pos, start.vel, start.alive, None, first), *recorder.states]
+
+
+def _render(args: argparse.Namespace) -> int:
+    from vformation.experiments import record_from_game
+
+    if args.out is None and args.save is None:
+        raise UsageError("give --out DIR (one PNG per step) and/or --save PATH (.gif or .mp4)")
+    _check_animation_path(args.save, "--save")
+    if args.save is not None and Path(args.save).suffix.lower() == ".mp4":
+        if importlib.util.find_spec("imageio_ffmpeg") is None:  # fail before playing
+            from gymnasium.error import DependencyNotInstalled
+
+            raise DependencyNotInstalled(
+                "writing .mp4 needs an encoder: run `pip install imageio-ffmpeg` (or save a "
+                ".gif, which needs only Pillow)"
+            )
+    out_dir = None if args.out is None else Path(args.out)
+    if out_dir is not None:
+        if out_dir.exists() and not out_dir.is_dir():
+            raise UsageError(f"--out must be a folder, but {out_dir} is a file")
+        old = sorted(out_dir.glob("frame_*.png")) if out_dir.is_dir() else []
+        if old and not args.overwrite:
+            raise UsageError(
+                f"{out_dir} already holds {len(old)} frame_*.png files: choose another --out "
+                "or pass --overwrite to replace them"
+            )
+    exp = experiment_from_args(args)
+    from vformation_env.animation import save_animation
+    from vformation_env.rendering import FlockRenderer, require_pillow
+
+    renderer = FlockRenderer(args.size)  # Pillow is checked before the game is played
+    spec, game, states = _played_states(exp, args.seed, args.index)
+    title = args.title if args.title is not None else exp.label
+    frames = []
+    for pos, vel, alive, disp, info in states:
+        frames.append(
+            renderer.draw(pos, vel, alive, disp=disp, info={**info, "title": title},
+                          config=spec.flock)
+        )  # fmt: skip
+    written: list[str] = []
+    if out_dir is not None:
+        Image, _, _ = require_pillow()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for old_file in out_dir.glob("frame_*.png"):
+            old_file.unlink()  # only with --overwrite (checked above)
+        digits = max(4, len(str(len(frames) - 1)))
+        for t, frame in enumerate(frames):
+            path = out_dir / f"frame_{t:0{digits}d}.png"
+            Image.fromarray(frame, "RGB").save(path)
+            written.append(str(path))
+    saved = None if args.save is None else save_animation(frames, args.save, args.fps)
+    record = record_from_game(game, args.index, args.seed)
+    if args.json:
+        _print_json(
+            {
+                "label": exp.label,
+                "experiment": exp.to_config(),
+                "seed": args.seed,
+                "index": args.index,
+                **record.to_dict(),
+                "frames": len(frames),
+                "size": list(frames[0].shape[1::-1]),
+                "out": None if out_dir is None else str(out_dir),
+                "files": written,
+                "saved": None if saved is None else str(saved),
+            }
+        )
+        return 0
+    print(_describe(exp))
+    won = "controller won" if record.won else "attacker won"
+    print(
+        f"seed {args.seed}, game {args.index}: {won} after {record.steps} steps "
+        f"(final J = {record.final_J:.3e}, mean horizon {_fmt(record.mean_horizon)})"
+    )
+    if written:
+        print(f"{len(written)} frames written to {out_dir}/ ({Path(written[0]).name} .. "
+              f"{Path(written[-1]).name})")  # fmt: skip
+    if saved is not None:
+        print(f"animation of {len(frames)} frames written to {saved}")
+    return 0
+
+
+def add_render_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "render",
+        help="play one game and draw it: PNG frames and/or a GIF/MP4",
+        description="Play one game (the players and game flags of 'play'; --seed S --index I "
+        "replays game I of an SMC sample with master seed S) and draw every state t = 0 .. "
+        "steps: the upwash field, the birds (removed ones faded), their velocities and "
+        "clear-view cones, the attacker's displacements as orange arrows, and a heads-up "
+        "line with t, J and its parts and the controller's horizon. --out writes one PNG "
+        "per state (frame_0000.png, ...), --save an animation of all of them.",
+        epilog="examples:\n"
+        "  vformation render --game rbg --remove 2 --seed 0 --out frames/\n"
+        "  vformation render --game rbg --remove 4 --save game.gif\n"
+        "  vformation render --game rdg --M 0.75 --seed 3 --index 7 --save rdg.mp4 --fps 8\n"
+        "  vformation render --game ampc --M 1.0 --controller mpc --horizon 2 --save ampc.gif\n"
+        "  vformation render --game reach --controller zero --size 320x240 --out frames/",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_game_arguments(parser)
+    add_player_arguments(parser)
+    o = parser.add_argument_group("output")
+    o.add_argument("--seed", type=_nonnegative_int, default=0, help="master seed (0)")
+    o.add_argument(
+        "--index", type=_nonnegative_int, default=0, help="game index within the sample (0)"
+    )
+    o.add_argument("--out", metavar="DIR", help="write one PNG per state into this folder")
+    o.add_argument(
+        "--overwrite", action="store_true", help="replace the frame_*.png files already in --out"
+    )
+    o.add_argument(
+        "--save", metavar="PATH", help="write an animation (.gif needs Pillow; .mp4 imageio-ffmpeg)"
+    )
+    o.add_argument("--fps", type=float, default=4.0, help="frames per second of --save (4)")
+    o.add_argument(
+        "--size", type=_size, default=(640, 480), metavar="WxH", help="frame size (640x480)"
+    )
+    o.add_argument("--title", help="text on the right of the heads-up line (default: the label)")
+    o.add_argument("--json", action="store_true", help="print JSON on stdout")
+    parser.set_defaults(handler=_render)
+
+
+# --------------------------------------------------------------------------- plot
+_PLOT_KINDS = ("success", "durations", "horizons")
+
+
+def _open_store(path: str) -> Store:
+    if not Path(path).is_file():
+        raise UsageError(
+            f"no SMC store at {path}: run 'vformation smc' or 'vformation reproduce' first, "
+            "or pass --db"
+        )
+    return Store(path)
+
+
+def _paper_rows() -> dict[str, Any]:
+    """Every paper row by the config_id of its experiment."""
+    return {
+        config_id(row.experiment.to_config()): row.paper
+        for table in TABLES.values()
+        for row in table.rows
+    }
+
+
+def _table_selection(args: argparse.Namespace, store: Store) -> list[tuple[str, str, Any]]:
+    """``(label, config_id, paper row)`` of the rows of ``--table`` found in the store."""
+    table = TABLES[args.table]
+    rows = [table.row(label) for label in args.row] if args.row else list(table.rows)
+    options = _controller_options(args)
+    if args.controller is not None or options:
+        rows = [
+            replace(r, experiment=r.experiment.with_controller(args.controller, **options))
+            for r in rows
+        ]
+    labels = store.configs()
+    stored = {cid for cid in labels if store.done_indices(cid)}
+    chosen, missing = [], []
+    for r in rows:
+        cid = config_id(r.experiment.to_config())
+        if cid not in stored:
+            same = sorted(c for c in stored if labels[c] == r.label)
+            if len(same) > 1:
+                raise UsageError(
+                    f"row {r.label!r}: the store has {len(same)} configurations with this label "
+                    f"({', '.join(c[:12] for c in same)}) and none is the table's own; choose "
+                    "with the controller overrides (--controller, --preset, --controller-opt) "
+                    "the ones 'vformation reproduce' ran"
+                )
+            if not same:
+                missing.append(r.label)
+                continue
+            cid = same[0]
+            print(f"row {r.label!r}: using configuration {cid[:12]} (same label)", file=sys.stderr)
+        chosen.append((r.label, cid, r.paper))
+    if missing:
+        print(f"not in {args.db}, left out: {', '.join(missing)}", file=sys.stderr)
+    if not chosen:
+        raise UsageError(
+            f"no row of {args.table} has games in {args.db}: run 'vformation reproduce "
+            f"{args.table}' (with the same controller overrides) first"
+        )
+    return chosen
+
+
+def _store_selection(args: argparse.Namespace, store: Store) -> list[tuple[str, str, Any]]:
+    """``(label, config_id, paper row or None)`` of every configuration (or ``--config``)."""
+    labels = store.configs()
+    paper = _paper_rows()
+    wanted = args.config or None
+    chosen = []
+    for cid, label in labels.items():
+        if (
+            wanted is not None
+            and label not in wanted
+            and not any(len(w) >= 6 and cid.startswith(w) for w in wanted)
+        ):
+            continue
+        if store.done_indices(cid):
+            chosen.append((label, cid, paper.get(cid)))
+    if not chosen:
+        which = f" of the configuration(s) {wanted}" if wanted else ""
+        raise UsageError(f"{args.db} holds no games{which}; its configurations: "
+                         f"{sorted(set(labels.values())) or 'none'}")  # fmt: skip
+    counts: dict[str, int] = {}
+    for label, _, _ in chosen:
+        counts[label] = counts.get(label, 0) + 1
+    # one plot entry per configuration: a label used twice gets its config id
+    return [(f"{lab} [{cid[:6]}]" if counts[lab] > 1 else lab, cid, p) for lab, cid, p in chosen]
+
+
+def _plot_selection(args: argparse.Namespace, store: Store) -> list[tuple[str, str, Any]]:
+    if args.table is not None:
+        if args.config:
+            raise UsageError("--config selects configurations without --table; use --row with it")
+        return _table_selection(args, store)
+    if args.row:
+        raise UsageError("--row needs --table")
+    return _store_selection(args, store)
+
+
+def _plot_success(args: argparse.Namespace) -> dict[str, Any]:
+    from vformation.plots import plot_success_rates
+    from vformation.smc import summarize
+
+    with _open_store(args.db) as store:
+        rows = []
+        for label, cid, paper in _plot_selection(args, store):
+            s = summarize(store.runs(cid), PAPER_DELTA, args.alpha, label, config_id=cid)
+            rows.append(
+                {
+                    "label": label,
+                    "runs": s.runs,
+                    "wins": s.wins,
+                    "success_rate": s.success_rate,
+                    "ci_low": s.clopper_pearson[0],
+                    "ci_high": s.clopper_pearson[1],
+                    "paper_success": None if paper is None else paper.success,
+                    "config_id": cid,
+                }
+            )
+    title = args.title if args.title is not None else _plot_title(args, "success rate")
+    level = f"{100 * (1 - args.alpha):g}% Clopper-Pearson"
+    path = plot_success_rates(rows, args.out, title=title, interval_name=level)
+    return {"rows": rows, "out": str(path)}
+
+
+def _plot_durations(args: argparse.Namespace) -> dict[str, Any]:
+    from vformation.plots import plot_durations
+
+    with _open_store(args.db) as store:
+        records, paper_means, rows = {}, {}, []
+        for label, cid, paper in _plot_selection(args, store):
+            runs = store.runs(cid)
+            records[label] = runs
+            if paper is not None and paper.duration is not None:
+                paper_means[label] = paper.duration
+            won = [r.duration for r in runs if r.won and r.duration is not None]
+            rows.append(
+                {
+                    "label": label,
+                    "runs": len(runs),
+                    "wins": len(won),
+                    "mean_duration": float(np.mean(won)) if won else None,
+                    "paper_duration": paper_means.get(label),
+                    "config_id": cid,
+                }
+            )
+    title = args.title if args.title is not None else _plot_title(args, "convergence duration")
+    path = plot_durations(records, args.out, paper_means=paper_means, title=title)
+    return {"rows": rows, "out": str(path)}
+
+
+def _plot_title(args: argparse.Namespace, what: str) -> str:
+    if args.table is not None:
+        return f"{TABLES[args.table].title.split(':')[0]}: {what}"
+    return what[0].upper() + what[1:]
+
+
+def _stored_horizons(args: argparse.Namespace) -> tuple[str, list[int], None, int | None]:
+    with _open_store(args.db) as store:
+        labels = store.configs()
+        wanted = args.config
+        hits = [c for c, lab in labels.items() if lab == wanted]
+        if not hits and len(wanted) >= 6:
+            hits = [c for c in labels if c.startswith(wanted)]
+        if not hits:
+            raise UsageError(
+                f"{args.db} has no configuration labelled {wanted!r}; its labels: "
+                f"{sorted(set(labels.values())) or 'none'}"
+            )
+        if len(hits) > 1:
+            raise UsageError(
+                f"{len(hits)} configurations are labelled {wanted!r} "
+                f"({', '.join(c[:12] for c in hits)}): pass a config id prefix as --config"
+            )
+        cid = hits[0]
+        runs = {r.game_index: r for r in store.runs(cid)}
+        config, label = store.config(cid)
+    if args.index not in runs:
+        raise UsageError(
+            f"{label!r} has no stored game {args.index}; stored: "
+            f"{min(runs)}..{max(runs)} ({len(runs)} games)"
+            if runs
+            else f"{label!r} has no stored games"
+        )
+    horizons = runs[args.index].extra.get("horizons")
+    if horizons is None:
+        raise UsageError(f"game {args.index} of {label!r} stored no 'horizons' in its extra")
+    controller = config.get("controller", {})
+    h_max = _h_max(controller.get("name"), controller.get("options", {}))
+    return f"{label}, game {args.index}", list(horizons), None, h_max
+
+
+def _h_max(controller: str | None, options: Any) -> int | None:
+    if controller == "ampc":
+        return options.get("h_max")
+    if controller == "mpc":
+        return options.get("horizon", 1)
+    return None
+
+
+def _plot_horizons(args: argparse.Namespace) -> dict[str, Any]:
+    from vformation.plots import plot_horizons
+
+    if args.config is not None:
+        name, horizons, J, h_max = _stored_horizons(args)
+        phi = None
+    else:
+        exp = experiment_from_args(args)
+        from vformation_env.match import play_match
+
+        spec, controller, attacker = exp.build()
+        game = play_match(spec, controller, attacker, game_seed_sequence(args.seed, args.index))
+        name = f"{exp.label}, seed {args.seed}, game {args.index}"
+        horizons, J, phi = list(game.horizons), list(game.J), spec.flock.phi
+        h_max = _h_max(exp.controller, exp.controller_options)
+    # a stopped AMPC reports horizon 0 (no plan) for the steps after it stopped
+    n = len(horizons)
+    while n and horizons[n - 1] == 0:
+        n -= 1
+    if n == 0 or 0 in horizons[:n]:
+        raise UsageError(
+            f"{name}: the controller reported no planning horizon (horizon 0 at "
+            f"{horizons.count(0)} of {len(horizons)} steps); plot horizons needs a planning "
+            "controller such as ampc or mpc"
+        )
+    shown = horizons[:n]
+    if J is not None:
+        J = J[: n + 1]
+    title = args.title if args.title is not None else f"Horizons: {name}"
+    path = plot_horizons(shown, args.out, J=J, phi=phi, h_max=h_max, title=title)
+    return {
+        "game": name,
+        "horizons": shown,
+        "mean_horizon": float(np.mean(shown)),
+        "stopped_steps": len(horizons) - n,
+        "J": J,
+        "out": str(path),
+    }
+
+
+def _plot(args: argparse.Namespace) -> int:
+    if Path(args.out).suffix == "":
+        raise UsageError(f"--out needs a file suffix such as .png, got {args.out}")
+    handler = {"success": _plot_success, "durations": _plot_durations, "horizons": _plot_horizons}
+    out = {"plot": args.kind, **handler[args.kind](args)}
+    if args.json:
+        _print_json(out)
+        return 0
+    if "rows" in out:
+        for row in out["rows"]:
+            print(f"{row['label']}: {row['runs']} runs, {row['wins']} won")
+    else:
+        print(f"{out['game']}: mean horizon {out['mean_horizon']:.2f} over {len(out['horizons'])} "
+              f"steps")  # fmt: skip
+    print(f"plot written to {out['out']}")
+    return 0
+
+
+def _add_plot_selection(parser: argparse.ArgumentParser) -> None:
+    s = parser.add_argument_group("what to plot")
+    s.add_argument(
+        "--db", default=DEFAULT_DB, help=f"SQLite store of finished games (default {DEFAULT_DB})"
+    )
+    s.add_argument(
+        "--table",
+        choices=sorted(TABLES),
+        help="the rows of a paper table, beside the paper's values (default: every "
+        "configuration in the store)",
+    )
+    s.add_argument("--row", action="append", metavar="LABEL", help="with --table: only this row")
+    s.add_argument(
+        "--config",
+        action="append",
+        metavar="LABEL",
+        help="without --table: only this configuration (its label or a config id prefix of "
+        "at least 6 characters); repeatable",
+    )
+    over = parser.add_argument_group(
+        "controller overrides of --table (as given to 'vformation reproduce')"
+    )
+    over.add_argument("--controller", help="the controller every row was played with")
+    over.add_argument("--preset", help="AMPC search preset")
+    over.add_argument("--h-max", type=_positive_int, help="AMPC largest horizon")
+    over.add_argument("--horizon", type=_positive_int, help="MPC fixed horizon")
+    over.add_argument(
+        "--controller-opt", metavar="KEY=VALUE", type=_key_value, action="append", default=[],
+        help="any controller option",
+    )  # fmt: skip
+
+
+def _add_plot_output(parser: argparse.ArgumentParser) -> None:
+    o = parser.add_argument_group("output")
+    o.add_argument(
+        "--out", required=True, metavar="PATH", help="the figure (.png, .pdf, .svg, ...)"
+    )
+    o.add_argument("--title", help="the figure's title")
+    o.add_argument("--json", action="store_true", help="print what was plotted as JSON")
+
+
+def add_plot_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "plot",
+        help="figures of SMC results: success rates, durations, horizons",
+        description="Plot results from the SMC store: 'success' draws each configuration's "
+        "success rate with its exact Clopper-Pearson interval beside the paper's value; "
+        "'durations' the distribution of the convergence durations of the won games; "
+        "'horizons' the horizon the controller used at each step of one game (read from a "
+        "stored game with --config, or played from the game flags with --seed/--index).",
+        epilog="examples:\n"
+        "  vformation plot success --table table1 --out docs/img/table1_success.png\n"
+        "  vformation plot success --db results/t3.sqlite --out success.pdf\n"
+        "  vformation plot durations --table table2 --out docs/img/table2_durations.png\n"
+        "  vformation plot horizons --game rbg --remove 3 --seed 0 --index 5 --out h.png\n"
+        "  vformation plot horizons --config 'bird 3' --index 5 --out h.png",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    kinds = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
+    for kind, help_text in (
+        ("success", "success rate per configuration with its Clopper-Pearson interval"),
+        ("durations", "distribution of the convergence durations of the won games"),
+    ):
+        sub = kinds.add_parser(kind, help=help_text, description=help_text + ".")
+        _add_plot_selection(sub)
+        sub.add_argument(
+            "--alpha", type=_unit_interval, default=0.05, help="Clopper-Pearson 1 - level"
+        )
+        _add_plot_output(sub)
+        sub.set_defaults(handler=_plot)
+    sub = kinds.add_parser(
+        "horizons",
+        help="the horizon used at each step of one game",
+        description="The horizon the controller used at each step of one game, with J on a "
+        "log axis. With --config: game --index of that configuration in --db (its stored "
+        "'horizons'). Otherwise the game and player flags of 'play' describe the game, and "
+        "game --index of the sample with master seed --seed is played. Steps after AMPC "
+        "stopped (horizon 0) are left out.",
+        epilog="examples:\n"
+        "  vformation plot horizons --game rbg --remove 4 --seed 0 --out h.png\n"
+        "  vformation plot horizons --game ampc --M 1.0 --index 3 --out h.png\n"
+        "  vformation plot horizons --db results/vformation.sqlite --config 'bird 4' "
+        "--index 12 --out h.png",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_game_arguments(sub)
+    add_player_arguments(sub)
+    g = sub.add_argument_group("which game")
+    g.add_argument("--seed", type=_nonnegative_int, default=0, help="master seed (0)")
+    g.add_argument(
+        "--index", type=_nonnegative_int, default=0, help="game index within the sample (0)"
+    )
+    g.add_argument(
+        "--config",
+        metavar="LABEL",
+        help="read game --index of this configuration (label or config id prefix) from --db "
+        "instead of playing it; the game and player flags are then not used",
+    )
+    g.add_argument(
+        "--db", default=DEFAULT_DB, help=f"with --config: the SMC store (default {DEFAULT_DB})"
+    )
+    _add_plot_output(sub)
+    sub.set_defaults(handler=_plot)
+
+
 # ----------------------------------------------------------------------- the parser
 #: The subcommands, each registered by one function ``add_NAME_command(subparsers)``.
 COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_play_command,
     add_smc_command,
     add_reproduce_command,
+    add_render_command,
+    add_plot_command,
 ]
 
 
@@ -762,6 +1301,8 @@ def build_parser() -> argparse.ArgumentParser:
         "  vformation play --game rbg --remove 4\n"
         "  vformation smc --game rdg --M 0.75 --runs 200\n"
         "  vformation reproduce table1 --runs 30 --json\n"
+        "  vformation render --game rbg --remove 2 --save game.gif\n"
+        "  vformation plot success --table table1 --out table1.png\n"
         "run 'vformation COMMAND --help' for the options of a command",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -97,7 +97,7 @@ def make_controller_env(
         player; built only if the game gives the attacker a move.
     opponent_options : dict, optional
         Keyword arguments of the opponent's constructor.
-    render_mode : None
+    render_mode : {None, "rgb_array", "human"}
     **config
         Game parameters, flock constants and environment options.
     """
@@ -127,7 +127,7 @@ def make_attacker_env(
         A controller name of :data:`vformation.registry.CONTROLLERS`, ``"sb3:PATH"``
         or a player.
     opponent_options : dict, optional
-    render_mode : None
+    render_mode : {None, "rgb_array", "human"}
     **config
         Game parameters, flock constants and environment options.
     """

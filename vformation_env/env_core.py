@@ -383,11 +383,13 @@ def _advance_one(
     fpar,
     ipar,
     rel,
+    applied,
     work,
     scratch,
 ):
     """Advance flock ``k`` by one step (see :class:`FlockBatch` for the arrays).
 
+    ``applied[k]`` receives the displacements the step applied (after the projection).
     ``work`` (float64 ``(4, B, 2)``) and ``scratch`` (float64 ``(3, B)``) are work space.
     """
     n_birds = pos.shape[1]
@@ -404,6 +406,9 @@ def _advance_one(
     ints[k, 4] = 0
     ints[k, 5] = 0
     ints[k, 6] = 0
+    for i in range(n_birds):
+        applied[k, i, 0] = 0.0
+        applied[k, i, 1] = 0.0
     if ints[k, 1] == 1:
         # won at t = 0 (a V from the start): the episode ends without a move
         floats[k, 4] = bonus
@@ -471,6 +476,8 @@ def _advance_one(
                 f = bound_m / nrm[i, 0]
                 disp[i, 0] = disp[i, 0] * f
                 disp[i, 1] = disp[i, 1] * f
+            applied[k, i, 0] = disp[i, 0]
+            applied[k, i, 1] = disp[i, 1]
     # the transition v' = v + a, x' = x + v' + d
     for i in range(n_birds):
         prev[i, 0] = pos[k, i, 0]
@@ -562,6 +569,7 @@ def _advance_serial(
     fpar,
     ipar,
     rel,
+    applied,
 ):
     bad = _actions_finite(acc_in, disp_in, active, ipar[9] != 0)
     if bad != 0:
@@ -582,6 +590,7 @@ def _advance_serial(
                 fpar,
                 ipar,
                 rel,
+                applied,
                 work,
                 scratch,
             )
@@ -590,6 +599,7 @@ def _advance_serial(
             ints[k, 4] = 0
             ints[k, 5] = 0
             ints[k, 6] = 0
+            applied[k] = 0.0
     return 0
 
 
@@ -606,6 +616,7 @@ def _advance_parallel(
     fpar,
     ipar,
     rel,
+    applied,
 ):
     bad = _actions_finite(acc_in, disp_in, active, ipar[9] != 0)
     if bad != 0:
@@ -627,6 +638,7 @@ def _advance_parallel(
                 fpar,
                 ipar,
                 rel,
+                applied,
                 work,
                 scratch,
             )
@@ -635,6 +647,7 @@ def _advance_parallel(
             ints[k, 4] = 0
             ints[k, 5] = 0
             ints[k, 6] = 0
+            applied[k] = 0.0
     return 0
 
 
@@ -712,6 +725,10 @@ class FlockBatch:
         The attacker's removal is due (RBG without named birds).
     reward, hits : ndarray, shape ``(K,)``
         Controller reward and collisions of the last step.
+    disp : ndarray, shape ``(K, B, 2)``
+        The displacements the last step applied, after the projection onto ``R``
+        birds and magnitude ``M`` (world frame; zeros outside the attack window and
+        after a start or a removal): what a rendered frame draws as arrows.
     terminated, truncated : bool ndarray, shape ``(K,)``
         The flags of the last step (fresh arrays).
 
@@ -752,6 +769,7 @@ class FlockBatch:
         self.frame[:, 0] = 1.0
         self.rel = np.zeros((n_flocks, relative_observation_size(n_birds)), dtype=np.float32)
         self.pending = np.zeros(n_flocks, dtype=bool)
+        self.disp = np.zeros((n_flocks, n_birds, 2))
         self._zero_disp = np.zeros((n_flocks, n_birds, 2))
         self._all = np.ones(n_flocks, dtype=bool)
         self._advance = _advance_parallel if parallel else _advance_serial
@@ -815,6 +833,7 @@ class FlockBatch:
             self.alive[rows, self._named_removal] = False
         self.ints[idx] = _START_INTS
         self.reward[idx] = 0.0
+        self.disp[idx] = 0.0
         self.pending[idx] = self._removal_due
         self._refresh(_FIRST_INDEX if isinstance(idx, slice) else idx)
 
@@ -855,6 +874,7 @@ class FlockBatch:
             )
         j_before = self.fit[k, 0]
         self.alive[k, birds] = False
+        self.disp[k] = 0.0
         self.pending[k] = False
         self._refresh(np.array([k]))
         reward = j_before - self.fit[k, 0]
@@ -871,6 +891,7 @@ class FlockBatch:
             )
         self.alive[idx[:, None], birds] = False
         self.pending[idx] = False
+        self.disp[idx] = 0.0
         self._refresh(idx)
 
     def removal_from_scores(self, k: int, scores: NDArray[np.float64]) -> NDArray[np.int64]:
@@ -890,7 +911,7 @@ class FlockBatch:
         ``acc`` and ``disp`` are C-contiguous float64 ``(K, B, 2)`` in the units of
         their side (see the class parameters); ``disp=None``: no displacement.
         Results are in :attr:`reward`, :attr:`terminated`, :attr:`truncated`,
-        :attr:`hits` and the state arrays.
+        :attr:`hits`, :attr:`disp` and the state arrays.
 
         Raises
         ------
@@ -910,6 +931,7 @@ class FlockBatch:
             self.fpar,
             self.ipar,
             self.rel,
+            self.disp,
         )
         if status:
             side = "controller" if status > 0 else "attacker"

@@ -10,6 +10,14 @@ The registered ids (``vformation/Reach-v0`` ...) build their opponents by name i
 Both are thin layers over the game's :class:`~vformation_env.games.GameSpec` and the
 compiled step of :class:`~vformation_env.env_core.FlockBatch`; spaces and the learning
 view are described in :mod:`vformation_env.spaces`.
+
+Rendering (``render_mode="rgb_array"`` or ``"human"``) draws the flock with
+:class:`~vformation_env.rendering.FlockRenderer`: the birds (removed ones faded), the
+attacker's displacements of the last step as arrows and a heads-up line with ``t``,
+``J`` and its parts (and the scripted controller's horizon in :class:`AttackerEnv`).
+The renderer is built on the first frame, so an environment without ``render_mode``
+does no drawing work and never imports Pillow or matplotlib. :class:`FlockFrames` is
+that machinery, shared with the PettingZoo and the vector environments.
 """
 
 from __future__ import annotations
@@ -18,7 +26,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import NDArray
 
+from vformation_env import rendering
 from vformation_env.env_core import (
     FIRST,
     FlockBatch,
@@ -28,6 +38,7 @@ from vformation_env.env_core import (
     draw_start_states,
 )
 from vformation_env.games import GameSpec
+from vformation_env.rendering import RENDER_FPS, RENDER_MODES
 from vformation_env.spaces import (
     attacker_action_space,
     controller_action_space,
@@ -36,7 +47,137 @@ from vformation_env.spaces import (
 )
 from vformation_env.state import FlockState
 
-__all__ = ["AttackerEnv", "ControllerEnv"]
+__all__ = ["AttackerEnv", "ControllerEnv", "FlockFrames", "check_render_mode"]
+
+
+# ----------------------------------------------------------------------------- rendering
+def check_render_mode(render_mode: str | None) -> str | None:
+    """``render_mode`` if it is None or one of :data:`~vformation_env.rendering.RENDER_MODES`.
+
+    Raises
+    ------
+    ValueError
+        Naming the allowed modes.
+    """
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(
+            f"render_mode must be None or one of {list(RENDER_MODES)}, got {render_mode!r}"
+        )
+    return render_mode
+
+
+def game_title(spec: GameSpec) -> str:
+    """A short name of the game for the heads-up line, e.g. ``"RBG bird 2"``."""
+    if spec.removes_birds:
+        removed = getattr(spec, "removed", None)
+        if removed is None:
+            return f"RBG R={spec.n_remove}"  # type: ignore[attr-defined]
+        return ("RBG bird " if len(removed) == 1 else "RBG birds ") + ",".join(map(str, removed))
+    if spec.attack_window > 0:
+        short = "RDG" if spec.name == "random_displacement" else "AMPC game"
+        return f"{short} M={spec.displacement_bound:g} R={spec.displaced_per_step}"
+    return spec.name
+
+
+class FlockFrames:
+    """Frames of the flocks of a :class:`~vformation_env.env_core.FlockBatch`, for the
+    environments' ``render()``.
+
+    One :class:`~vformation_env.rendering.FlockRenderer` per flock drawn (each keeps
+    its own camera), built on the first frame of that flock: an environment whose
+    ``render_mode`` is None never builds one, so it imports no drawing library.
+
+    Parameters
+    ----------
+    render_mode : {None, "rgb_array", "human"}
+    spec : GameSpec
+        Supplies the model constants (wings, cones, ``phi``) and the title.
+    """
+
+    def __init__(self, render_mode: str | None, spec: GameSpec) -> None:
+        self.render_mode = check_render_mode(render_mode)
+        self.config = spec.flock
+        self.title = game_title(spec)
+        self._renderers: dict[int, rendering.FlockRenderer] = {}
+
+    def frame(self, batch: FlockBatch, k: int = 0, horizon: int | None = None) -> NDArray[np.uint8]:
+        """Draw flock ``k`` of ``batch`` as it is now.
+
+        Parameters
+        ----------
+        batch : FlockBatch
+        k : int
+            The flock.
+        horizon : int, optional
+            The horizon the controller used in the step that reached this state.
+
+        Returns
+        -------
+        ndarray of uint8, shape ``(480, 640, 3)``
+        """
+        renderer = self._renderers.get(k)
+        if renderer is None:
+            # looked up on the module at call time, so that tests can replace it
+            renderer = self._renderers[k] = rendering.FlockRenderer()
+        t = int(batch.clock[k, 0])
+        j_val, vm, cv, ub = batch.fit[k].tolist()
+        info: dict[str, Any] = {"t": t, "J": j_val, "vm": vm, "cv": cv, "ub": ub}
+        if horizon is not None:
+            info["horizon"] = int(horizon)
+        info["title"] = self.title
+        return renderer.draw(
+            batch.pos[k],
+            batch.vel[k],
+            batch.alive[k],
+            disp=batch.disp[k],
+            info=info,
+            config=self.config,
+        )
+
+    def render(
+        self, batch: FlockBatch, k: int = 0, horizon: int | None = None
+    ) -> NDArray[np.uint8] | None:
+        """What ``env.render()`` returns for flock ``k``: the frame (``"rgb_array"``),
+        or None after showing it in a window (``"human"``; without a display the
+        renderer warns once and shows nothing) or when there is no render mode (with
+        Gymnasium's warning)."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                "Pass render_mode='rgb_array' or 'human' when creating the environment, "
+                "e.g. gymnasium.make(..., render_mode='rgb_array')."
+            )
+            return None
+        frame = self.frame(batch, k, horizon)
+        if self.render_mode == "human":
+            self._renderers[k].show(frame)
+            return None
+        return frame
+
+    def reset(self, flocks: Any = None) -> None:
+        """A new episode of the flocks ``flocks`` (default all): their next frame
+        chooses its scale afresh."""
+        keys = list(self._renderers) if flocks is None else np.asarray(flocks).reshape(-1)
+        for k in keys:
+            renderer = self._renderers.get(int(k))
+            if renderer is not None:
+                renderer.reset()
+
+    def close(self) -> None:
+        """Close the windows of ``"human"`` mode."""
+        for renderer in self._renderers.values():
+            renderer.close()
+
+    def renderer(self, k: int = 0) -> rendering.FlockRenderer | None:
+        """The renderer of flock ``k`` (None before its first frame); its
+        :attr:`~vformation_env.rendering.FlockRenderer.view` tells where the last frame
+        drew each bird."""
+        return self._renderers.get(k)
+
+    @property
+    def built(self) -> bool:
+        """Whether a renderer has been built (only after a first frame)."""
+        return bool(self._renderers)
 
 
 def _check_player(player: Any, role: str) -> None:
@@ -52,7 +193,7 @@ def _check_player(player: Any, role: str) -> None:
 class _OneSideEnv(gym.Env):
     """What the two single-agent environments share: game, spaces, seeding, views."""
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 10}
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
     _agent_side = "controller"
 
     def __init__(
@@ -62,12 +203,7 @@ class _OneSideEnv(gym.Env):
         render_mode: str | None,
         config: dict[str, Any],
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         self.game_spec, self.options = build_game(game, **config)
         spec = self.game_spec
         n_birds = spec.flock.n_birds
@@ -87,6 +223,8 @@ class _OneSideEnv(gym.Env):
         self._seeds: np.random.SeedSequence | None = None
         self._episode = 0
         self._done = True
+        self._frames = FlockFrames(render_mode, self.game_spec)
+        self._horizon: int | None = None  # the scripted controller's, for the frames
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -130,6 +268,10 @@ class _OneSideEnv(gym.Env):
             self._batch.start(FIRST, state.pos[None], state.vel[None], state.alive[None])
         self._after_start()
         self._done = False
+        self._horizon = None
+        self._frames.reset()
+        if self.render_mode == "human":
+            self.render()
         return self._batch.observe(0)
 
     def _after_start(self) -> None:
@@ -138,15 +280,40 @@ class _OneSideEnv(gym.Env):
     def _finish(self, reward: float, terminated: bool, truncated: bool):
         self._done = terminated or truncated
         obs, info = self._batch.observe(0)
+        if self.render_mode == "human":
+            self.render()
         return obs, reward, terminated, truncated, info
 
     def _check_running(self) -> None:
         if self._done:
             raise RuntimeError("the episode is over (or was never started): call reset()")
 
-    def render(self) -> None:
-        """No render modes yet (``metadata["render_modes"]`` is empty); returns None."""
-        return None
+    def render(self) -> NDArray[np.uint8] | None:
+        """Draw the current state.
+
+        Returns
+        -------
+        ndarray of uint8, shape ``(480, 640, 3)``, or None
+            ``render_mode="rgb_array"``: the frame (the birds, removed ones faded; the
+            attacker's displacements of the last step as orange arrows; a heads-up line
+            with ``t``, ``J`` and its parts ``VM``, ``CV``, ``UB`` and, when known, the
+            controller's horizon). ``"human"``: None; the frame is shown in a
+            matplotlib window, as after every ``reset`` and ``step`` (without a display
+            the renderer warns once and shows nothing). No render mode: None, with a
+            warning.
+        """
+        return self._frames.render(self._batch, 0, self._horizon)
+
+    def close(self) -> None:
+        """Close the window of ``render_mode="human"``, if one is open."""
+        self._frames.close()
+        super().close()
+
+    @property
+    def renderer(self) -> rendering.FlockRenderer | None:
+        """The :class:`~vformation_env.rendering.FlockRenderer` of :meth:`render`, built
+        on the first frame (None before; always None without a render mode)."""
+        return self._frames.renderer(0)
 
     # ------------------------------------------------------------------ access
     @property
@@ -230,7 +397,7 @@ class ControllerEnv(_OneSideEnv):
     ``game``               str or GameSpec  ``"reach"``       the game (a ``make_game_spec`` name)
     ``attacker``           Player or None   None              the scripted attacker (required
                                                               when the game gives it a move)
-    ``render_mode``        None             None              no render modes yet
+    ``render_mode``        str or None      None              ``"rgb_array"`` or ``"human"``
     ``obs_mode``           str              ``"full"``        ``"full"`` or ``"relative"``
     ``action_mode``        str              ``"normalized"``  ``"normalized"`` or ``"raw"``
     ``outcome_bonus``      float            1.0               reward at the outcome, ``>= 0``
@@ -239,6 +406,16 @@ class ControllerEnv(_OneSideEnv):
     ``n_birds``, ``phi``,  see FlockConfig  the paper's       flock constants
     ``rho``, ...                                              (:class:`~vformation_env.FlockConfig`)
     =====================  ===============  ================  ===================================
+
+    ## Rendering
+
+    ``render_mode="rgb_array"``: ``render()`` returns a ``(480, 640, 3)`` uint8 frame
+    of the current state (the upwash field, the birds with wings, velocities and
+    clear-view cones, removed birds faded, the attacker's displacements of the last
+    step as orange arrows, and a heads-up line with ``t``, ``J``, ``VM``, ``CV``,
+    ``UB``); ``"human"``: every ``reset`` and ``step`` shows it in a matplotlib
+    window at ``metadata["render_fps"]`` (headless: one warning, nothing shown). See
+    :mod:`vformation_env.rendering`; :mod:`vformation_env.animation` writes GIF/MP4.
 
     ## Vectorized environment
 
@@ -354,6 +531,12 @@ class AttackerEnv(_OneSideEnv):
 
     ``info`` as :class:`ControllerEnv`.
 
+    ## Rendering
+
+    As :class:`ControllerEnv`; the heads-up line also shows the horizon the scripted
+    controller reported for the last step (``"horizon"`` in its ``act`` info, e.g.
+    AMPC's).
+
     ## Arguments
 
     ==================  ==================  ==================  ============================
@@ -361,7 +544,7 @@ class AttackerEnv(_OneSideEnv):
     ==================  ==================  ==================  ============================
     ``game``            str or GameSpec     ``"ampc_attack"``   a game with an attacker move
     ``controller``      Player              required            the scripted controller
-    ``render_mode``     None                None                no render modes yet
+    ``render_mode``     str or None         None                ``"rgb_array"`` or ``"human"``
     ``obs_mode``,                                               as :class:`ControllerEnv`
     ``action_mode``,
     ``outcome_bonus``,
@@ -415,8 +598,11 @@ class AttackerEnv(_OneSideEnv):
             disp = None
         else:
             disp = move.reshape(self._acc_shape)
-        acc, _ = self.controller.act(b.full_observation(0))
+        acc, c_info = self.controller.act(b.full_observation(0))
         acc = as_action("the controller player's acceleration", acc, (self.n_birds, 2))
         b.advance(acc.reshape(self._acc_shape), disp)
+        # the horizon AMPC used for this step, for the heads-up line of the frames
+        h = c_info.get("horizon") if isinstance(c_info, dict) else None
+        self._horizon = None if h is None else int(h)
         reward, flags = b.floats[0, 4], b.ints[0]
         return self._finish(-float(reward), bool(flags[5]), bool(flags[6]))

@@ -81,8 +81,17 @@ Arguments
                  # flock constants (FlockConfig), e.g.
                  n_birds=7, phi=1e-3, rho=1.0, v_max=None, d_min=1.0)
 
-``game`` may also be a ready :class:`~vformation_env.games.GameSpec`. ``render_mode``
-must be None: there are no render modes yet.
+``game`` may also be a ready :class:`~vformation_env.games.GameSpec`.
+
+Rendering
+---------
+``render_mode="rgb_array"``: ``render()`` returns a ``(480, 640, 3)`` uint8 frame of
+the current state: the birds (removed ones faded), the attacker's displacements of the
+last step as orange arrows, and a heads-up line with ``t``, ``J`` and its parts.
+``render_mode="human"``: every ``reset`` and ``step`` shows that frame in a matplotlib
+window (without a display: one warning, nothing shown), and ``render()`` returns None.
+The renderer (:class:`~vformation_env.rendering.FlockRenderer`) is built on the first
+frame: without a render mode nothing is drawn.
 
 Version History
 ---------------
@@ -106,6 +115,8 @@ from vformation_env.env_core import (
     draw_start_states,
 )
 from vformation_env.games import GameSpec
+from vformation_env.gym_envs import FlockFrames, check_render_mode
+from vformation_env.rendering import RENDER_FPS, RENDER_MODES, FlockRenderer
 from vformation_env.spaces import (
     attacker_action_space,
     controller_action_space,
@@ -126,7 +137,7 @@ class VFormationParallelEnv(ParallelEnv):
     Parameters
     ----------
     game : str or GameSpec, default "reach"
-    render_mode : None
+    render_mode : {None, "rgb_array", "human"}
     **config
         ``obs_mode``, ``action_mode``, ``outcome_bonus``, game parameters and flock
         constants (see :func:`vformation_env.env_core.build_game`).
@@ -134,20 +145,15 @@ class VFormationParallelEnv(ParallelEnv):
 
     metadata = {
         "name": "vformation_v0",
-        "render_modes": [],
-        "render_fps": 10,
+        "render_modes": list(RENDER_MODES),
+        "render_fps": RENDER_FPS,
         "is_parallelizable": True,
     }
 
     def __init__(
         self, game: str | GameSpec = "reach", *, render_mode: str | None = None, **config: Any
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got {render_mode!r}"
-            )
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         self.game_spec, self.options = build_game(game, **config)
         spec = self.game_spec
         n_birds = spec.flock.n_birds
@@ -167,6 +173,7 @@ class VFormationParallelEnv(ParallelEnv):
         self._seeds: np.random.SeedSequence | None = None
         self._episode = 0
         self.np_random = np.random.default_rng()
+        self._frames = FlockFrames(render_mode, spec)
 
     def _make_obs_space(self):
         if self.options.obs_mode == "full":
@@ -212,6 +219,9 @@ class VFormationParallelEnv(ParallelEnv):
                 )
             self._batch.start(FIRST, state.pos[None], state.vel[None], state.alive[None])
         self.agents = list(self.possible_agents)
+        self._frames.reset()
+        if self.render_mode == "human":
+            self.render()
         return self._observe(self.agents)
 
     def step(self, actions: dict[str, Any]):
@@ -264,6 +274,8 @@ class VFormationParallelEnv(ParallelEnv):
         rewards = {a: rewards[a] for a in agents}
         if terminated or truncated:
             self.agents = []
+        if self.render_mode == "human":
+            self.render()
         return observations, rewards, terminations, truncations, infos
 
     def _observe(self, agents: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -273,12 +285,21 @@ class VFormationParallelEnv(ParallelEnv):
             observations[agent], infos[agent] = self._batch.observe(0)
         return observations, infos
 
-    def render(self) -> None:
-        """No render modes yet (``metadata["render_modes"]`` is empty); returns None."""
-        return None
+    def render(self) -> np.ndarray | None:
+        """Draw the current state: an ``(H, W, 3)`` uint8 frame with
+        ``render_mode="rgb_array"``; None with ``"human"`` (shown in a window) or
+        without a render mode (with a warning). See the module docstring."""
+        return self._frames.render(self._batch, 0)
 
     def close(self) -> None:
-        """Nothing to release."""
+        """Close the window of ``render_mode="human"``, if one is open."""
+        self._frames.close()
+
+    @property
+    def renderer(self) -> FlockRenderer | None:
+        """The :class:`~vformation_env.rendering.FlockRenderer` of :meth:`render`, built
+        on the first frame (None before; always None without a render mode)."""
+        return self._frames.renderer(0)
 
     @property
     def flock_state(self) -> FlockState:

@@ -27,6 +27,16 @@ given ``num_envs``), but not the same as the single environment's with a scripte
 Autoreset: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default): after a flock's
 episode ends, the next ``step`` resets it and ignores its action; that step returns
 the first observation of the new episode, reward 0 and both flags False.
+
+Rendering: as Gymnasium's own vector environments (``SyncVectorEnv``,
+``CartPoleVectorEnv``), ``render_mode="rgb_array"`` makes ``render()`` return one
+frame per flock, a tuple of ``K`` arrays ``(480, 640, 3)`` uint8 (the frames of
+:class:`~vformation_env.gym_envs.ControllerEnv`). A frame takes about 20-25 ms to
+draw, so for a large batch draw the flocks you watch with :meth:`FlockVectorEnv.render_flock`.
+``render_mode="human"`` shows flock 0 in one window after every ``reset`` and
+``step`` (one window per flock, as ``SyncVectorEnv`` would open, is no use for
+hundreds of flocks), and ``render()`` returns None. Each flock drawn gets its own
+renderer, built on its first frame: without a render mode nothing is drawn.
 """
 
 from __future__ import annotations
@@ -40,7 +50,9 @@ from gymnasium.vector.utils import batch_space
 
 from vformation_env.env_core import OUTCOMES, FlockBatch, as_action, build_game, draw_start_states
 from vformation_env.games import GameSpec
+from vformation_env.gym_envs import FlockFrames, check_render_mode
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
+from vformation_env.rendering import RENDER_FPS, RENDER_MODES
 from vformation_env.spaces import (
     controller_action_space,
     full_observation_space,
@@ -67,8 +79,9 @@ class FlockVectorEnv(VectorEnv):
         ``K >= 1``.
     game : str or GameSpec, default "reach"
         ``"reach"``, ``"remove_birds"`` or ``"random_displacement"``.
-    render_mode : None
-        No render modes yet.
+    render_mode : {None, "rgb_array", "human"}
+        See the module docstring: ``render()`` returns a tuple of ``K`` frames
+        (``"rgb_array"``), or shows flock 0 (``"human"``).
     parallel : bool, default True
         Step the flocks on all of numba's threads (``numba.set_num_threads`` sets
         how many). On a machine whose cores are already busy (other processes, a
@@ -88,7 +101,11 @@ class FlockVectorEnv(VectorEnv):
     its ``_key`` mask (all True).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": [], "render_fps": 10}
+    metadata = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": list(RENDER_MODES),
+        "render_fps": RENDER_FPS,
+    }
 
     def __init__(
         self,
@@ -101,14 +118,13 @@ class FlockVectorEnv(VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (no render modes yet), got {render_mode!r}")
+        check_render_mode(render_mode)
         if "opponent" in config or "opponent_options" in config:
             raise ValueError(
                 "the vector environment plays its built-in attacker; opponent= is for "
                 "gymnasium.make or gymnasium.make_vec(..., vectorization_mode='sync')"
             )
-        self.render_mode = None
+        self.render_mode = render_mode
         self.game_spec, self.options = build_game(game, **config)
         spec = self.game_spec
         if spec.name not in SUPPORTED_GAMES:
@@ -136,6 +152,7 @@ class FlockVectorEnv(VectorEnv):
         self._displaces = spec.attack_window > 0 and spec.displaced_per_step > 0
         self._attack_window = spec.attack_window
         self._started = False
+        self._frames = FlockFrames(render_mode, spec)
 
     # ------------------------------------------------------------------ episodes
     def _start(self, idx: np.ndarray) -> None:
@@ -143,6 +160,7 @@ class FlockVectorEnv(VectorEnv):
         pos, vel = draw_start_states(spec, self.np_random, idx.size)
         b = self._batch
         b.start(idx, pos, vel)
+        self._frames.reset(idx)
         if self._random_removal:
             keys = self.np_random.random((idx.size, self.n_birds))
             birds = np.argsort(keys, axis=1)[:, : spec.n_remove]  # type: ignore[attr-defined]
@@ -179,6 +197,8 @@ class FlockVectorEnv(VectorEnv):
         self._autoreset[:] = False
         self._started = True
         phases = self._phases()
+        if self.render_mode == "human":
+            self.render()
         return self._observations(phases), self._infos(phases)
 
     def step(self, actions: Any):
@@ -211,6 +231,8 @@ class FlockVectorEnv(VectorEnv):
         truncated = b.truncated
         self._autoreset = terminated | truncated
         phases = self._phases()
+        if self.render_mode == "human":
+            self.render()
         return (
             self._observations(phases),
             b.reward.copy(),
@@ -256,9 +278,34 @@ class FlockVectorEnv(VectorEnv):
             info["_" + key] = mask
         return info
 
-    def render(self) -> None:
-        """No render modes yet; returns None."""
-        return None
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """Draw the flocks as they are now.
+
+        Returns
+        -------
+        tuple of ndarray, or None
+            ``render_mode="rgb_array"``: ``K`` frames ``(480, 640, 3)`` uint8, flock
+            ``k`` at index ``k``. ``"human"``: None, after showing flock 0 in a window.
+            No render mode: None, with a warning.
+        """
+        if not self._started:
+            raise RuntimeError("call reset() before render()")
+        if self.render_mode != "rgb_array":
+            self._frames.render(self._batch, 0)
+            return None
+        return tuple(self._frames.frame(self._batch, k) for k in range(self.num_envs))
+
+    def render_flock(self, k: int) -> np.ndarray:
+        """The frame of flock ``k`` alone, ``(480, 640, 3)`` uint8, whatever ``render_mode``."""
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k < self.num_envs:
+            raise ValueError(f"k must be a flock index in [0, {self.num_envs - 1}], got {k!r}")
+        if not self._started:
+            raise RuntimeError("call reset() before render_flock()")
+        return self._frames.frame(self._batch, int(k))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the window of ``render_mode="human"``, if one is open."""
+        self._frames.close()
 
 
 def make_reach_vector_env(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
