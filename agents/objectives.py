@@ -1,0 +1,520 @@
+"""Compiled, batched planning objectives of the AMPC players (``SPEC.md`` sections 4-5).
+
+A *plan* for horizon ``h`` is one particle of the swarm: for every planned step
+``tau = 1..h`` and every bird still in the flock (in array order) two numbers, laid out
+as ``x[2 * ((tau - 1) * B_alive + q) + {0, 1}]`` for the ``q``-th bird in the flock.
+Two encodings of the same action set (a disc of radius ``r_q`` per bird and step):
+
+* ``POLAR`` (the paper's): ``(magnitude, angle)`` in ``[0, r_q] x [0, 2 pi]``;
+* ``CARTESIAN``: ``(x, y)`` in the square ``[-r_q, r_q]^2``, scaled back onto the disc
+  when it lies outside it (direction kept).
+
+In both the all-zero vector is the "do nothing" plan.
+
+Controller (:func:`control_objective`): ``r_q = rho * ||v_q(t)||`` from the velocities at
+the planning time; the plan is rolled out with ``d = 0`` by
+:func:`vformation_env.dynamics.step_inplace` (which clips each planned acceleration
+onto ``rho`` times the *current* planned speed, exactly as the real dynamics would) and
+scored ``min over tau of J(s_tau)``; ``+inf`` when the first planned step collides
+(:func:`vformation_env.collisions.state_collides`, already-close pairs included) or a
+planned state has a bird at zero speed.
+
+Attacker (:func:`attack_objective`): ``r_q = M``; the planned displacements of each step
+are first projected onto the attacker's budget exactly like
+:func:`vformation_env.games.project_displacement` (the ``R`` birds with the largest
+displacement norms, ties to the lower index, zero for the others), so the decision
+vector's norms *are* the bird-choice scores. The plan is rolled out with ``a = 0``
+(``v`` constant, ``x' = x + v + d``) and scored ``-min over tau of J(s_tau)``: minimising
+it maximises the *lowest* ``J`` of the planned states, i.e. the attacker looks for
+displacements that keep the flock out of a V at every planned step (it wins only if no
+counted step is a V). No collision term: collisions are the attacker's gain, not a
+constraint.
+
+The whole swarm is evaluated in one compiled call: the loops over particles, steps
+and birds are inside numba and call the model's own compiled kernels
+(:func:`~vformation_env.fitness.state_fitness`,
+:func:`~vformation_env.collisions.state_collides`,
+:func:`~vformation_env.dynamics.step_inplace`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from vformation_env.collisions import state_collides
+from vformation_env.config import FlockConfig
+from vformation_env.dynamics import step_inplace
+from vformation_env.fitness import state_fitness
+
+__all__ = [
+    "CARTESIAN",
+    "ENCODINGS",
+    "POLAR",
+    "AttackProblem",
+    "ControlProblem",
+    "attack_objective",
+    "control_objective",
+    "decode_plan",
+    "encode_plan",
+    "plan_bounds",
+]
+
+POLAR = "polar"
+CARTESIAN = "cartesian"
+ENCODINGS = (POLAR, CARTESIAN)
+_TWO_PI = 2.0 * math.pi
+
+
+def _check_encoding(encoding: str) -> bool:
+    """``True`` for polar, ``False`` for Cartesian; ValueError otherwise."""
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+    return encoding == POLAR
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _decode_pair(a, b, radius, polar):  # pragma: no cover - compiled
+    """One bird's planned vector ``(x, y)`` from its two decision variables."""
+    if polar:
+        if a == 0.0:  # a collapsed magnitude (common in polar swarms): skip the trig
+            return 0.0, 0.0
+        return a * math.cos(b), a * math.sin(b)
+    n2 = a * a + b * b
+    if n2 > radius * radius:
+        s = radius / math.sqrt(n2)
+        return a * s, b * s
+    return a, b
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _control_kernel(
+    X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max, d_min, out
+):  # pragma: no cover - compiled
+    n_part = X.shape[0]
+    n_birds = pos.shape[0]
+    n_fly = idx.shape[0]
+    p = np.empty((n_birds, 2))
+    v = np.empty((n_birds, 2))
+    p0 = np.empty((n_birds, 2))
+    acc = np.zeros((n_birds, 2))
+    scratch = np.empty((3, n_birds))
+    for k in range(n_part):
+        for i in range(n_birds):
+            p[i, 0] = pos[i, 0]
+            p[i, 1] = pos[i, 1]
+            v[i, 0] = vel[i, 0]
+            v[i, 1] = vel[i, 1]
+        best = math.inf
+        for tau in range(horizon):
+            base = 2 * tau * n_fly
+            for q in range(n_fly):
+                ax, ay = _decode_pair(X[k, base + 2 * q], X[k, base + 2 * q + 1], radius[q], polar)
+                acc[idx[q], 0] = ax
+                acc[idx[q], 1] = ay
+            if tau == 0:
+                for i in range(n_birds):
+                    p0[i, 0] = p[i, 0]
+                    p0[i, 1] = p[i, 1]
+            step_inplace(p, v, acc, rho, v_max)
+            if tau == 0 and state_collides(p0, p, alive, d_min):
+                best = math.inf
+                break
+            j_val = state_fitness(p, v, alive, w, d0, lam, theta, scratch)[0]
+            if j_val == math.inf:  # a bird at zero speed: the plan is infeasible
+                best = math.inf
+                break
+            if j_val < best:
+                best = j_val
+        out[k] = best
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _attack_kernel(
+    X, pos, vel, alive, idx, bound, horizon, polar, n_displaced, w, d0, lam, theta, out
+):  # pragma: no cover - compiled
+    n_part = X.shape[0]
+    n_birds = pos.shape[0]
+    n_fly = idx.shape[0]
+    n_keep = min(n_displaced, n_fly)
+    p = np.empty((n_birds, 2))
+    dx = np.empty(n_fly)
+    dy = np.empty(n_fly)
+    n2 = np.empty(n_fly)
+    taken = np.zeros(n_fly, dtype=np.bool_)
+    scratch = np.empty((3, n_birds))
+    for k in range(n_part):
+        for i in range(n_birds):
+            p[i, 0] = pos[i, 0]
+            p[i, 1] = pos[i, 1]
+        worst = math.inf  # lowest J along the plan; the attacker maximises it
+        for tau in range(horizon):
+            base = 2 * tau * n_fly
+            for q in range(n_fly):
+                ex, ey = _decode_pair(X[k, base + 2 * q], X[k, base + 2 * q + 1], bound, polar)
+                dx[q] = ex
+                dy[q] = ey
+                n2[q] = ex * ex + ey * ey
+                taken[q] = False
+            # project_displacement: the n_keep largest norms (ties: lower index), rest 0
+            for _ in range(n_keep):
+                arg = -1
+                for q in range(n_fly):
+                    if not taken[q] and (arg < 0 or n2[q] > n2[arg]):
+                        arg = q
+                taken[arg] = True
+            for i in range(n_birds):
+                p[i, 0] += vel[i, 0]
+                p[i, 1] += vel[i, 1]
+            for q in range(n_fly):
+                if taken[q]:
+                    p[idx[q], 0] += dx[q]
+                    p[idx[q], 1] += dy[q]
+            j_val = state_fitness(p, vel, alive, w, d0, lam, theta, scratch)[0]
+            if j_val < worst:
+                worst = j_val
+        out[k] = -worst
+
+
+# --------------------------------------------------------------------------- problems
+
+
+def _flock_arrays(
+    pos: NDArray, vel: NDArray, alive: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.int64]]:
+    pos_a = np.ascontiguousarray(pos, dtype=np.float64)
+    vel_a = np.ascontiguousarray(vel, dtype=np.float64)
+    alive_a = np.ascontiguousarray(alive, dtype=np.bool_)
+    n_birds = alive_a.shape[0]
+    if pos_a.shape != (n_birds, 2) or vel_a.shape != (n_birds, 2):
+        raise ValueError(
+            f"pos and vel must have shape ({n_birds}, 2) like alive, got {pos_a.shape} "
+            f"and {vel_a.shape}"
+        )
+    idx = np.flatnonzero(alive_a).astype(np.int64)
+    if idx.size == 0:
+        raise ValueError("the flock has no bird left (alive is all False)")
+    return pos_a, vel_a, alive_a, idx
+
+
+def plan_bounds(
+    radius: NDArray[np.float64], horizon: int, encoding: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Box ``[lb, ub]`` of the decision vector.
+
+    Parameters
+    ----------
+    radius : ndarray, shape ``(B_alive,)``
+        Largest vector norm of each bird in the flock (controller: ``rho ||v_q(t)||``,
+        attacker: ``M``).
+    horizon : int
+        Planned steps ``h``.
+    encoding : {"polar", "cartesian"}
+
+    Returns
+    -------
+    lb, ub : ndarray, shape ``(2 * B_alive * h,)``
+    """
+    polar = _check_encoding(encoding)
+    r = np.asarray(radius, dtype=np.float64)
+    if polar:
+        lb = np.zeros((horizon, r.size, 2))
+        ub = np.empty((horizon, r.size, 2))
+        ub[..., 0] = r
+        ub[..., 1] = _TWO_PI
+    else:
+        ub = np.broadcast_to(r[None, :, None], (horizon, r.size, 2)).copy()
+        lb = -ub
+    return lb.reshape(-1), ub.reshape(-1)
+
+
+def decode_plan(
+    X: NDArray[np.float64], radius: NDArray[np.float64], encoding: str
+) -> NDArray[np.float64]:
+    """Vectors of plans, as the kernels read them (NumPy; for tests and warm starts).
+
+    Parameters
+    ----------
+    X : ndarray, shape ``(..., 2 * B_alive * h)``
+    radius : ndarray, shape ``(B_alive,)``
+    encoding : {"polar", "cartesian"}
+
+    Returns
+    -------
+    ndarray, shape ``(..., h, B_alive, 2)``
+        Planned vectors (accelerations or displacements, before any projection).
+    """
+    polar = _check_encoding(encoding)
+    r = np.asarray(radius, dtype=np.float64)
+    Z = np.asarray(X, dtype=np.float64)
+    Z = Z.reshape(Z.shape[:-1] + (-1, r.size, 2))
+    if polar:
+        return np.stack([Z[..., 0] * np.cos(Z[..., 1]), Z[..., 0] * np.sin(Z[..., 1])], axis=-1)
+    norm = np.linalg.norm(Z, axis=-1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(norm > r[:, None], r[:, None] / norm, 1.0)
+    return Z * scale
+
+
+def encode_plan(
+    vectors: NDArray[np.float64], radius: NDArray[np.float64], encoding: str
+) -> NDArray[np.float64]:
+    """Decision vector of a plan given as vectors (inverse of :func:`decode_plan`).
+
+    Parameters
+    ----------
+    vectors : ndarray, shape ``(h, B_alive, 2)``
+        Planned vectors; norms above ``radius`` are scaled onto it.
+    radius : ndarray, shape ``(B_alive,)``
+    encoding : {"polar", "cartesian"}
+
+    Returns
+    -------
+    ndarray, shape ``(2 * B_alive * h,)``
+    """
+    polar = _check_encoding(encoding)
+    r = np.asarray(radius, dtype=np.float64)
+    vec = np.asarray(vectors, dtype=np.float64)
+    norm = np.linalg.norm(vec, axis=-1)
+    mag = np.minimum(norm, r)
+    if polar:
+        ang = np.mod(np.arctan2(vec[..., 1], vec[..., 0]), _TWO_PI)
+        out = np.stack([mag, np.where(mag > 0.0, ang, 0.0)], axis=-1)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(norm > 0.0, mag / norm, 0.0)
+        out = vec * scale[..., None]
+    return out.reshape(-1)
+
+
+@dataclass(frozen=True)
+class ControlProblem:
+    """The controller's planning problem at one state: a batched objective for PSO.
+
+    Parameters
+    ----------
+    pos, vel : ndarray, shape ``(B, 2)``
+        State at the planning time.
+    alive : bool ndarray, shape ``(B,)``
+    horizon : int
+        Planned steps ``h >= 1``.
+    encoding : {"polar", "cartesian"}
+    config : FlockConfig
+        ``w, d0, lam, theta`` (fitness), ``rho``, ``v_max`` (dynamics), ``d_min``.
+
+    Calling it with ``X`` of shape ``(p, 2 * B_alive * h)`` returns the ``(p,)``
+    objective values (see the module docstring).
+    """
+
+    pos: NDArray[np.float64]
+    vel: NDArray[np.float64]
+    alive: NDArray[np.bool_]
+    horizon: int
+    encoding: str
+    config: FlockConfig
+    idx: NDArray[np.int64] = field(init=False, repr=False)
+    radius: NDArray[np.float64] = field(init=False, repr=False)
+    _polar: bool = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        pos, vel, alive, idx = _flock_arrays(self.pos, self.vel, self.alive)
+        if not (isinstance(self.horizon, int | np.integer) and self.horizon >= 1):
+            raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
+        polar = _check_encoding(self.encoding)
+        radius = self.config.rho * np.linalg.norm(vel[idx], axis=1)
+        set_ = object.__setattr__
+        for name, value in (("pos", pos), ("vel", vel), ("alive", alive)):
+            set_(self, name, value)
+        set_(self, "horizon", int(self.horizon))
+        set_(self, "idx", idx)
+        set_(self, "radius", radius)
+        set_(self, "_polar", polar)
+
+    @property
+    def nvars(self) -> int:
+        """Decision variables ``2 * B_alive * h``."""
+        return 2 * self.idx.size * self.horizon
+
+    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lb, ub)`` of the decision vector, each ``(nvars,)``."""
+        return plan_bounds(self.radius, self.horizon, self.encoding)
+
+    def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        Xc = np.ascontiguousarray(X, dtype=np.float64)
+        if Xc.ndim != 2 or Xc.shape[1] != self.nvars:
+            raise ValueError(f"X must have shape (p, {self.nvars}), got {np.shape(X)}")
+        out = np.empty(Xc.shape[0])
+        c = self.config
+        _control_kernel(
+            Xc, self.pos, self.vel, self.alive, self.idx, self.radius, self.horizon,
+            self._polar, c.w, c.d0, c.lam, c.theta, c.rho,
+            0.0 if c.v_max is None else c.v_max, c.d_min, out,
+        )  # fmt: skip
+        return out
+
+    def accelerations(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Planned accelerations of one plan, ``(h, B, 2)`` (zeros for removed birds)."""
+        vec = decode_plan(x, self.radius, self.encoding)
+        out = np.zeros((self.horizon, self.alive.size, 2))
+        out[:, self.idx] = vec
+        return out
+
+    def encode(self, accelerations: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Decision vector of planned accelerations ``(h, B, 2)`` (clipped onto the bound)."""
+        return encode_plan(np.asarray(accelerations)[:, self.idx], self.radius, self.encoding)
+
+
+@dataclass(frozen=True)
+class AttackProblem:
+    """The attacker's planning problem at one state: a batched objective for PSO.
+
+    Parameters
+    ----------
+    pos, vel : ndarray, shape ``(B, 2)``
+    alive : bool ndarray, shape ``(B,)``
+    horizon : int
+        Planned steps ``h >= 1``.
+    encoding : {"polar", "cartesian"}
+    n_displaced : int
+        ``R``: birds displaced per step (``>= 1``).
+    max_displacement : float
+        ``M >= 0``.
+    config : FlockConfig
+        ``w, d0, lam, theta``.
+
+    Calling it with ``X`` of shape ``(p, 2 * B_alive * h)`` returns the ``(p,)`` values
+    ``-min over tau of J(s_tau)`` (see the module docstring).
+    """
+
+    pos: NDArray[np.float64]
+    vel: NDArray[np.float64]
+    alive: NDArray[np.bool_]
+    horizon: int
+    encoding: str
+    n_displaced: int
+    max_displacement: float
+    config: FlockConfig
+    idx: NDArray[np.int64] = field(init=False, repr=False)
+    radius: NDArray[np.float64] = field(init=False, repr=False)
+    _polar: bool = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        pos, vel, alive, idx = _flock_arrays(self.pos, self.vel, self.alive)
+        if not (isinstance(self.horizon, int | np.integer) and self.horizon >= 1):
+            raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
+        if not (isinstance(self.n_displaced, int | np.integer) and self.n_displaced >= 1):
+            raise ValueError(f"n_displaced must be an integer >= 1, got {self.n_displaced!r}")
+        m = float(self.max_displacement)
+        if not (math.isfinite(m) and m >= 0.0):
+            raise ValueError(f"max_displacement must be a finite float >= 0, got {m!r}")
+        polar = _check_encoding(self.encoding)
+        set_ = object.__setattr__
+        for name, value in (("pos", pos), ("vel", vel), ("alive", alive)):
+            set_(self, name, value)
+        set_(self, "horizon", int(self.horizon))
+        set_(self, "n_displaced", int(self.n_displaced))
+        set_(self, "max_displacement", m)
+        set_(self, "idx", idx)
+        set_(self, "radius", np.full(idx.size, m))
+        set_(self, "_polar", polar)
+
+    @property
+    def nvars(self) -> int:
+        """Decision variables ``2 * B_alive * h``."""
+        return 2 * self.idx.size * self.horizon
+
+    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lb, ub)`` of the decision vector, each ``(nvars,)``."""
+        return plan_bounds(self.radius, self.horizon, self.encoding)
+
+    def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        Xc = np.ascontiguousarray(X, dtype=np.float64)
+        if Xc.ndim != 2 or Xc.shape[1] != self.nvars:
+            raise ValueError(f"X must have shape (p, {self.nvars}), got {np.shape(X)}")
+        out = np.empty(Xc.shape[0])
+        c = self.config
+        _attack_kernel(
+            Xc, self.pos, self.vel, self.alive, self.idx, self.max_displacement, self.horizon,
+            self._polar, self.n_displaced, c.w, c.d0, c.lam, c.theta, out,
+        )  # fmt: skip
+        return out
+
+    def displacements(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Planned displacements of one plan after the budget projection, ``(h, B, 2)``.
+
+        The same rule as the kernel and as
+        :func:`vformation_env.games.project_displacement`.
+        """
+        vec = decode_plan(x, self.radius, self.encoding)
+        norm2 = np.einsum("hqk,hqk->hq", vec, vec)
+        out = np.zeros((self.horizon, self.alive.size, 2))
+        n_keep = min(self.n_displaced, self.idx.size)
+        for tau in range(self.horizon):
+            keep = np.argsort(-norm2[tau], kind="stable")[:n_keep]
+            out[tau, self.idx[keep]] = vec[tau, keep]
+        return out
+
+    def encode(self, displacements: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Decision vector of planned displacements ``(h, B, 2)`` (clipped onto ``M``)."""
+        return encode_plan(np.asarray(displacements)[:, self.idx], self.radius, self.encoding)
+
+
+def control_objective(
+    X: NDArray[np.float64],
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    alive: NDArray[np.bool_],
+    horizon: int,
+    encoding: str = POLAR,
+    config: FlockConfig | None = None,
+) -> NDArray[np.float64]:
+    """The controller's objective for a batch of plans (functional form).
+
+    Parameters
+    ----------
+    X : ndarray, shape ``(p, 2 * B_alive * horizon)``
+    pos, vel : ndarray, shape ``(B, 2)``
+    alive : bool ndarray, shape ``(B,)``
+    horizon : int
+    encoding : {"polar", "cartesian"}
+    config : FlockConfig, optional
+
+    Returns
+    -------
+    ndarray, shape ``(p,)``
+        ``min over tau of J(s_tau)``, ``+inf`` for infeasible plans.
+    """
+    problem = ControlProblem(pos, vel, alive, horizon, encoding, config or FlockConfig())
+    return problem(X)
+
+
+def attack_objective(
+    X: NDArray[np.float64],
+    pos: NDArray[np.float64],
+    vel: NDArray[np.float64],
+    alive: NDArray[np.bool_],
+    horizon: int,
+    n_displaced: int,
+    max_displacement: float,
+    encoding: str = CARTESIAN,
+    config: FlockConfig | None = None,
+) -> NDArray[np.float64]:
+    """The attacker's objective for a batch of plans (functional form).
+
+    Returns
+    -------
+    ndarray, shape ``(p,)``
+        ``-min over tau of J(s_tau)`` after projecting each step's displacements onto
+        ``R = n_displaced`` birds and magnitude ``M = max_displacement``.
+    """
+    problem = AttackProblem(
+        pos, vel, alive, horizon, encoding, n_displaced, max_displacement, config or FlockConfig()
+    )
+    return problem(X)

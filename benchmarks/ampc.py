@@ -1,0 +1,151 @@
+"""Speed of the AMPC controller: control steps per horizon and whole RBG games.
+
+Run with ``python -m benchmarks.ampc`` from the repository root (one core:
+``NUMBA_NUM_THREADS=1``). It prints
+
+1. the planning objective's throughput (plans scored per second at horizon 3) for the
+   compiled kernel and, as the baseline measured in the same run, a NumPy rollout with
+   the public model functions;
+2. seconds per control step at horizons ``h = 1..5`` for the ``paper`` and
+   ``reference`` presets: one :class:`~agents.ampc.MPCController` step with horizon
+   ``h`` from an ideal 7-bird V with bird 2 removed (``J = 1``: a step that must plan;
+   one PSO call of that horizon, as Algorithm 1 makes for each horizon it tries). The
+   authors' C code took 8.9 s per step at their budget (the ``reference`` preset);
+3. the median wall time of a whole RBG game (bird 2 removed, ``m = 40``,
+   ``h_max = 5``) for the ``paper`` and ``default`` presets over ``--games`` seeds.
+
+``--quick`` limits the reference preset to ``h <= 2`` and plays fewer games.
+Targets: a reference-budget control step ``<= 0.9 s``; an RBG game (bird 2, paper
+preset) ``<= 3 s`` median.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+import vformation_env as vf  # noqa: E402
+from agents.ampc import AMPCController, MPCController  # noqa: E402
+from agents.objectives import ControlProblem  # noqa: E402
+from vformation_env.collisions import collision_pairs  # noqa: E402
+from vformation_env.config import FlockConfig  # noqa: E402
+from vformation_env.games import RemoveBirdsGame  # noqa: E402
+from vformation_env.match import play_match  # noqa: E402
+from vformation_env.players import PHASE_FREE, observation  # noqa: E402
+
+AUTHORS_C_STEP_SECONDS = 8.9
+
+
+def _start_state(seed: int = 0):
+    pos, vel = vf.sample_ideal_v(7, seed)
+    alive = np.ones(7, dtype=bool)
+    alive[1] = False
+    return pos, vel, alive
+
+
+def _numpy_objective(problem: ControlProblem, X: np.ndarray) -> np.ndarray:
+    """The objective written with the public (validated, batched NumPy) functions."""
+    acc = np.stack([problem.accelerations(x) for x in X], axis=1)  # (h, p, B, 2)
+    p = X.shape[0]
+    pos = np.broadcast_to(problem.pos, (p,) + problem.pos.shape)
+    vel = np.broadcast_to(problem.vel, (p,) + problem.vel.shape)
+    best = np.full(p, np.inf)
+    feasible = np.ones(p, dtype=bool)
+    for tau in range(problem.horizon):
+        nxt, nvel = vf.step(pos, vel, acc[tau])
+        if tau == 0:
+            hits = collision_pairs(pos, nxt, problem.alive).any(axis=(-2, -1))
+            feasible &= ~hits
+        stopped = (np.einsum("pbk,pbk->pb", nvel, nvel) == 0.0) & problem.alive
+        feasible &= ~stopped.any(axis=1)
+        safe_vel = np.where(stopped[..., None], 1.0, nvel)
+        best = np.minimum(best, vf.fitness(nxt, safe_vel, problem.alive).J)
+        pos, vel = nxt, nvel
+    return np.where(feasible, best, np.inf)
+
+
+def objective_rates(seconds: float) -> None:
+    pos, vel, alive = _start_state()
+    problem = ControlProblem(pos, vel, alive, 3, "polar", FlockConfig())
+    lb, ub = problem.bounds()
+    X = lb + (ub - lb) * np.random.default_rng(0).random((360, lb.size))
+    np.testing.assert_allclose(problem(X), _numpy_objective(problem, X), rtol=1e-10)
+    for name, fn in (("compiled kernel", problem), ("NumPy baseline", None)):
+        call = fn if fn is not None else (lambda Z: _numpy_objective(problem, Z))
+        call(X)
+        n = 0
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            call(X)
+            n += 1
+        rate = n * X.shape[0] / (time.perf_counter() - start)
+        print(f"  {name:16} {rate:12,.0f} plans/s (h = 3, 6 birds, 360 plans per call)")
+
+
+def step_seconds(preset: str, horizons: list[int], repeats: int) -> None:
+    spec = RemoveBirdsGame(removed=(2,), m=40)
+    pos, vel, alive = _start_state()
+    obs = observation(pos, vel, alive, 0, PHASE_FREE)
+    warm = MPCController(spec, horizon=1, preset=preset, iters_per_var=1)
+    warm.reset(seed=0)
+    warm.act(obs)  # compile
+    for h in horizons:
+        times, evals, iters = [], [], []
+        for r in range(repeats):
+            ctrl = MPCController(spec, horizon=h, preset=preset)
+            ctrl.reset(seed=r)
+            start = time.perf_counter()
+            _, info = ctrl.act(obs)
+            times.append(time.perf_counter() - start)
+            evals.append(info["evaluations"])
+            iters.append(info["pso_iterations"])
+        print(
+            f"  {preset:9} h = {h}: {statistics.median(times):8.3f} s/step "
+            f"(median of {repeats}; {int(np.mean(evals)):>10,} plans scored, "
+            f"{int(np.mean(iters))} iterations)",
+            flush=True,
+        )
+
+
+def game_seconds(preset: str, games: int) -> None:
+    spec = RemoveBirdsGame(removed=(2,), m=40)
+    play_match(spec, AMPCController(spec, preset=preset, m=2), seed=0)  # compile
+    recs = [play_match(spec, AMPCController(spec, preset=preset), seed=s) for s in range(games)]
+    wall = [r.wall_time for r in recs]
+    wins = sum(r.won for r in recs)
+    print(
+        f"  {preset:9} median {statistics.median(wall):6.2f} s/game, mean "
+        f"{statistics.mean(wall):6.2f}, max {max(wall):6.2f} over {games} games "
+        f"(won {wins}/{games})",
+        flush=True,
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="reference h <= 2, fewer games")
+    parser.add_argument("--games", type=int, default=None, help="RBG games per preset")
+    parser.add_argument("--seconds", type=float, default=1.0, help="time per rate measurement")
+    args = parser.parse_args(argv)
+    games = args.games if args.games is not None else (5 if args.quick else 15)
+
+    print("Planning objective, one core:")
+    objective_rates(args.seconds)
+    print(f"Seconds per control step (authors' C at the reference budget: "
+          f"{AUTHORS_C_STEP_SECONDS} s; target <= 0.9 s):")  # fmt: skip
+    step_seconds("paper", [1, 2, 3, 4, 5], repeats=3)
+    step_seconds("reference", [1, 2] if args.quick else [1, 2, 3, 4, 5], repeats=1)
+    print("Whole RBG game, bird 2 removed, m = 40, h_max = 5 (target: paper <= 3 s median):")
+    game_seconds("paper", games)
+    game_seconds("default", games)
+
+
+if __name__ == "__main__":
+    main()
