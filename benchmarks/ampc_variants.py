@@ -43,6 +43,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "polar+cartesian-docs": ("default", {"adapt_inertia_on_stall": False}),
     "polar+cartesian": ("default", {}),
     "polar+cartesian-warm": ("default", {"warm_start": True}),
+    "reference": ("reference", {}),
 }
 
 

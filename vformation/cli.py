@@ -75,6 +75,7 @@ from vformation.experiments import (
     run_experiment,
 )
 from vformation.smc import SPRT, Store, additive_sample_size, config_id, game_seed_sequence
+from vformation.train_cli import add_train_command
 
 __all__ = [
     "COMMANDS",
@@ -1279,6 +1280,7 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_reproduce_command,
     add_render_command,
     add_plot_command,
+    add_train_command,
 ]
 
 
@@ -1303,6 +1305,7 @@ def build_parser() -> argparse.ArgumentParser:
         "  vformation reproduce table1 --runs 30 --json\n"
         "  vformation render --game rbg --remove 2 --save game.gif\n"
         "  vformation plot success --table table1 --out table1.png\n"
+        "  vformation train controller --env vformation/RemoveBirds-v0 --timesteps 200000\n"
         "run 'vformation COMMAND --help' for the options of a command",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -1,0 +1,192 @@
+"""Command-line flags of the training scripts (importable without Stable-Baselines3).
+
+:func:`add_train_arguments` (single-agent runs, :mod:`train.train_controller`,
+:mod:`train.train_attacker`) and :func:`add_selfplay_arguments` (:mod:`train.selfplay`)
+are shared with ``vformation train`` (:mod:`vformation.train_cli`), so that
+``vformation --help`` works where SB3 is not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+__all__ = [
+    "ALGOS",
+    "ATTACKER_IDS",
+    "CONTROLLER_IDS",
+    "REWARDS",
+    "SELFPLAY_GAMES",
+    "VEC_ENVS",
+    "add_selfplay_arguments",
+    "add_train_arguments",
+]
+
+ALGOS = ("ppo", "sac")
+VEC_ENVS = ("auto", "dummy", "subproc", "sync", "vector")
+REWARDS = ("log_j", "env")
+CONTROLLER_IDS = (
+    "vformation/Reach-v0",
+    "vformation/RemoveBirds-v0",
+    "vformation/RandomDisplacement-v0",
+    "vformation/AMPCAttack-v0",
+)
+ATTACKER_IDS = ("vformation/AttackAMPC-v0",)
+SELFPLAY_GAMES = ("random_displacement", "ampc_attack")
+
+
+def _nonnegative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON: {err}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("must be a JSON object, e.g. '{\"M\": 1.0}'")
+    return value
+
+
+def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
+    """The flags of a single-agent training run for ``role`` (defaults per side)."""
+    ids = CONTROLLER_IDS if role == "controller" else ATTACKER_IDS
+    default_id = "vformation/RemoveBirds-v0" if role == "controller" else ATTACKER_IDS[0]
+    parser.add_argument("--algo", choices=ALGOS, default="ppo", help="ppo (default) or sac")
+    parser.add_argument("--env", choices=ids, default=default_id, help=f"id (default {default_id})")
+    parser.add_argument(
+        "--timesteps", type=_positive_int, default=100_000, help="environment steps (100000)"
+    )
+    parser.add_argument("--seed", type=_nonnegative_int, default=0, help="seed (0)")
+    parser.add_argument(
+        "--env-kwargs",
+        type=_json_object,
+        default={},
+        metavar="JSON",
+        help="gymnasium.make keyword arguments, e.g. '{\"removed\": [4]}', '{\"M\": 1.0}'",
+    )
+    if role == "attacker":
+        parser.add_argument(
+            "--opponent",
+            default="mpc",
+            help="the scripted controller: mpc (default: fixed horizon 1, the cheaper), "
+            "ampc, zero, or sb3:PATH",
+        )
+        parser.add_argument(
+            "--opponent-options",
+            type=_json_object,
+            default={},
+            metavar="JSON",
+            help="its options, e.g. '{\"h_max\": 2}' or '{\"beta\": 5}'",
+        )
+    parser.add_argument(
+        "--n-envs",
+        type=_positive_int,
+        default=8 if role == "controller" else 2,
+        help="environments stepped together (controller 8, attacker 2)",
+    )
+    parser.add_argument(
+        "--vec-env",
+        choices=VEC_ENVS,
+        default="auto" if role == "controller" else "subproc",
+        help="dummy, subproc (one process each), sync (Gymnasium SyncVectorEnv), vector "
+        "(the id's own vector env), auto (vector if usable, else dummy); default "
+        + ("auto" if role == "controller" else "subproc"),
+    )
+    parser.add_argument(
+        "--hyperparams",
+        type=_json_object,
+        default={},
+        metavar="JSON",
+        help="SB3 algorithm keyword arguments, e.g. '{\"learning_rate\": 1e-4}'",
+    )
+    parser.add_argument(
+        "--policy-kwargs",
+        type=_json_object,
+        default={},
+        metavar="JSON",
+        help="SB3 policy_kwargs, e.g. '{\"net_arch\": [128, 128]}'",
+    )
+    parser.add_argument("--out", required=True, help="output directory (model.zip, config.json)")
+    parser.add_argument("--progress-bar", action="store_true", help="a progress bar on stderr")
+    parser.add_argument("--tensorboard", metavar="DIR", help="also log for TensorBoard here")
+    parser.add_argument(
+        "--eval-freq",
+        type=_nonnegative_int,
+        default=0,
+        help="evaluate every N timesteps (0: only at the end)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=_nonnegative_int,
+        default=50 if role == "controller" else 10,
+        help="episodes per evaluation (controller 50, attacker 10)",
+    )
+    parser.add_argument(
+        "--reward",
+        choices=REWARDS,
+        default="env",
+        help="training reward: env (default: the environment's, decrease of J plus the "
+        "outcome bonus) or log_j (decrease of log(J + eps) plus the bonus)",
+    )
+    parser.add_argument(
+        "--reward-eps", type=float, default=1e-4, help="eps of the log_j reward (1e-4)"
+    )
+    parser.add_argument(
+        "--action-scale",
+        type=float,
+        default=1.0,
+        help="the environment receives action_scale * u for the model's u in [-1, 1] "
+        "(e.g. 0.2: at most 20%% of the control bound per step); (0, 1], default 1",
+    )
+    parser.add_argument("--device", default="cpu", help="torch device (cpu)")
+    parser.add_argument(
+        "--torch-threads", type=_positive_int, default=1, help="torch threads while training (1)"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no logger tables on stdout")
+
+
+def add_selfplay_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of :func:`selfplay`."""
+    parser.add_argument("--game", choices=SELFPLAY_GAMES, default="ampc_attack")
+    parser.add_argument(
+        "--env-kwargs", type=_json_object, default={}, metavar="JSON", help="e.g. '{\"M\": 1.0}'"
+    )
+    parser.add_argument("--algo", choices=ALGOS, default="ppo")
+    parser.add_argument("--rounds", type=_positive_int, default=4, help="training rounds (4)")
+    parser.add_argument(
+        "--round-steps", type=_positive_int, default=50_000, help="timesteps per round (50000)"
+    )
+    parser.add_argument("--n-envs", type=_positive_int, default=8, help="games stepped together")
+    parser.add_argument("--seed", type=_nonnegative_int, default=0)
+    parser.add_argument(
+        "--first", choices=("controller", "attacker"), default="controller", help="round 0's side"
+    )
+    parser.add_argument(
+        "--scripted-controller", default="mpc", help="starter/evaluation controller (mpc)"
+    )
+    parser.add_argument(
+        "--scripted-attacker", default="random", help="starter/evaluation attacker (random)"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=_nonnegative_int, default=20, help="games per evaluation (20)"
+    )
+    parser.add_argument("--hyperparams", type=_json_object, default={}, metavar="JSON")
+    parser.add_argument("--reward", choices=REWARDS, default="env", help="as for train (env)")
+    parser.add_argument(
+        "--action-scale", type=float, default=1.0, help="as for train, both sides (1)"
+    )
+    parser.add_argument("--policy-kwargs", type=_json_object, default={}, metavar="JSON")
+    parser.add_argument("--out", required=True, help="output directory")
