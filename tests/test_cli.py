@@ -178,6 +178,16 @@ def test_reproduce_text_and_list(capsys, tmp_path):
     assert status == 0 and "AMPC M=0.75" in out and "63.4%" in out
 
 
+def test_reproduce_markdown(capsys, tmp_path):
+    status, out, _ = run(capsys, "reproduce", "table1", "--runs", "1", "--workers", "1",
+                         "--controller", "zero", "--db", tmp_path / "t.sqlite",
+                         "--markdown")  # fmt: skip
+    rows = [line for line in out.splitlines() if line.startswith("| bird")]
+    assert status == 0 and len(rows) == 3
+    # the zero controller loses bird 4 (paper 99.9%): 0 of 1 won, the paper's rate beside
+    assert rows[0].split("|")[2:5] == [" 1 ", " 0 ", " 0.0% "] and "99.9%" in rows[0]
+
+
 TINY_AMPC = ["--h-max", "1", "--controller-opt", "iters_per_var=1",
              "--controller-opt", "beta=0.5"]  # fmt: skip
 

@@ -392,6 +392,26 @@ def test_smc_harness_evaluates_an_sb3_controller(rbg_model, tmp_path):
     assert summary.runs == 4 and 0 <= summary.wins <= 4
 
 
+def test_a_retrained_model_is_another_experiment(rbg_model, tmp_path):
+    import shutil
+
+    from vformation.experiments import MODEL_DIGEST_KEY, check_model_digests
+
+    src, _ = rbg_model
+    copy = tmp_path / "model"
+    shutil.copytree(src, copy)
+    exp = Experiment("rbg", {"removed": [2]}, controller=f"sb3:{copy / 'model.zip'}")
+    config = exp.to_config()
+    digest = config["controller"][MODEL_DIGEST_KEY]
+    assert len(digest) == 64 and Experiment.from_config(config).key == exp.key
+    check_model_digests(config)  # unchanged: fine
+    with (copy / "config.json").open("a") as fh:
+        fh.write("\n")  # "retrained": other files at the same path
+    assert exp.to_config()["controller"][MODEL_DIGEST_KEY] != digest
+    with pytest.raises(ValueError, match="files changed"):
+        check_model_digests(config)
+
+
 def test_cli_smc_with_an_sb3_controller(rbg_model, tmp_path, capsys):
     from vformation.cli import main
 

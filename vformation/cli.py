@@ -232,13 +232,14 @@ def add_player_arguments(parser: argparse.ArgumentParser, *, defaults: bool = Tr
         type=_key_value,
         action="append",
         default=[],
-        help="any attacker option, e.g. --attacker-opt strategy=lookahead",
+        help="any attacker option, e.g. --attacker-opt strategy=random",
     )
     p.add_argument("--label", help="the experiment's name in the store and the output")
 
 
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--seed``, ``--workers``, ``--executor``, ``--address``, ``--db``, ``--json``."""
+def add_run_arguments(parser: argparse.ArgumentParser, markdown: bool = False) -> None:
+    """``--seed``, ``--workers``, ``--executor``, ``--address``, ``--db``, ``--json``
+    (and ``--markdown`` if asked)."""
     r = parser.add_argument_group("running")
     r.add_argument("--seed", type=_nonnegative_int, default=0, help="master seed (0)")
     r.add_argument(
@@ -262,6 +263,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--alpha", type=_unit_interval, default=0.05, help="Clopper-Pearson 1 - level")
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     r.add_argument("--json", action="store_true", help="print JSON on stdout")
+    if markdown:
+        r.add_argument("--markdown", action="store_true", help="print the table as GitHub Markdown")
 
 
 def _controller_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -485,7 +488,7 @@ def add_play_command(subparsers: argparse._SubParsersAction) -> None:
         "  vformation play --game rbg --remove 2,3 --m 30 --preset paper --json\n"
         "  vformation play --game rdg --M 0.75 --seed 3 --save rdg.gif\n"
         "  vformation play --game ampc --M 1.0 --controller mpc --horizon 2\n"
-        "  vformation play --game rbg --R 1 --attacker remove --attacker-opt strategy=lookahead",
+        "  vformation play --game rbg --R 1 --attacker remove --attacker-opt strategy=random",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_game_arguments(parser)
@@ -678,8 +681,31 @@ def _reproduce(args: argparse.Namespace) -> int:
             }
         )
         return 0
+    if args.markdown:
+        _print_markdown(table.title, results, args)
+        return 0
     _print_table(table.title, results, args)
     return 0
+
+
+def _print_markdown(title: str, results: list[RowResult], args: argparse.Namespace) -> None:
+    """The table as GitHub Markdown (what docs/reproduction.md embeds)."""
+    level = f"{100 * (1 - args.alpha):g}%"
+    print(f"**{title}** (master seed {args.seed}; paper values in parentheses)\n")
+    print(
+        f"| row | runs | wins | success | {level} Clopper-Pearson | paper | verdict "
+        "| convergence steps | horizon |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---|---:|---:|")
+    for r in results:
+        s, p = r.summary, r.row.paper
+        lo, hi = s.clopper_pearson
+        print(
+            f"| {r.label} | {s.runs} | {s.wins} | {100 * s.success_rate:.1f}% "
+            f"| [{100 * lo:.1f}, {100 * hi:.1f}] | {p.success_percent:.1f}% | {r.verdict} "
+            f"| {_fmt(s.mean_duration)} ({_fmt(p.duration)}) "
+            f"| {_fmt(s.mean_horizon)} ({_fmt(p.horizon)}) |"
+        )
 
 
 def _print_table(title: str, results: list[RowResult], args: argparse.Namespace) -> None:
@@ -744,7 +770,7 @@ def add_reproduce_command(subparsers: argparse._SubParsersAction) -> None:
         default=[],
         help="any controller option, e.g. --controller-opt beta=5",
     )
-    add_run_arguments(parser)
+    add_run_arguments(parser, markdown=True)
     parser.set_defaults(handler=_reproduce)
 
 

@@ -41,7 +41,10 @@ defaults of the players live in :mod:`agents`, so leaving such an option out and
 its default value are two keys. A preset is stored by name: if a later version changes
 what a preset searches, start a new store for it. The ``label`` is not
 part of the key: the store keeps labels beside the configs, so a row can be renamed
-without losing its games.
+without losing its games. A saved-model player (``"sb3:PATH"``) also carries
+``"model_sha256"``, the SHA-256 of its ``model.zip`` and ``config.json``: a model
+retrained at the same path is a new key, and extending the games of a config whose
+model has changed since is refused.
 
 ``schema`` replaces a package version in the key, so that a new release of vformation
 still finds the games an older one stored: the number changes only when the meaning of
@@ -52,6 +55,8 @@ than its own.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 import os
 from collections import OrderedDict
@@ -193,6 +198,63 @@ PLAYER_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {
 }
 
 
+#: Key of a player entry holding the SHA-256 of a saved model's files (``sb3:PATH``
+#: players): a retrained model at the same path is another experiment in the store.
+MODEL_DIGEST_KEY = "model_sha256"
+
+
+def model_digest(name: str) -> str | None:
+    """SHA-256 of the ``model.zip`` and ``config.json`` of an ``"sb3:PATH"`` player.
+
+    ``None`` for other names and when the files are missing (building the player then
+    reports what is missing).
+    """
+    if not name.startswith(SB3_PREFIX):
+        return None
+    from agents.sb3 import resolve_model_path
+
+    try:
+        files = resolve_model_path(name[len(SB3_PREFIX) :])
+    except ValueError:
+        return None
+    stats = tuple((str(f.resolve()), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    return _digest_files(stats)
+
+
+@functools.lru_cache(maxsize=64)
+def _digest_files(stats: tuple[tuple[str, int, int], ...]) -> str:
+    h = hashlib.sha256()
+    for path, _, _ in stats:
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()
+
+
+def _player_entry(name: str | None, options: Mapping[str, Any]) -> dict[str, Any]:
+    entry: dict[str, Any] = {"name": name, "options": _thaw(options)}
+    digest = model_digest(name) if name is not None else None
+    if digest is not None:
+        entry[MODEL_DIGEST_KEY] = digest
+    return entry
+
+
+def check_model_digests(config: Mapping[str, Any]) -> None:
+    """Refuse to play a config whose saved model changed since the config was made.
+
+    Raises
+    ------
+    ValueError
+        Naming the player and the path.
+    """
+    for role in ("controller", "attacker"):
+        entry = config.get(role) or {}
+        want = entry.get(MODEL_DIGEST_KEY)
+        if want is not None and model_digest(entry["name"]) != want:
+            raise ValueError(
+                f"the {role} model {entry['name']!r} is not the one this experiment was "
+                "made with (its files changed): its stored games cannot be extended"
+            )
+
+
 def default_attacker(spec: GameSpec) -> str:
     """The attacker that plays ``spec`` when an :class:`Experiment` names none.
 
@@ -323,8 +385,8 @@ class Experiment:
             "game": self.game,
             "params": _thaw(self.params),
             "flock": _thaw(self.flock),
-            "controller": {"name": self.controller, "options": _thaw(self.controller_options)},
-            "attacker": {"name": self.attacker, "options": _thaw(self.attacker_options)},
+            "controller": _player_entry(self.controller, self.controller_options),
+            "attacker": _player_entry(self.attacker, self.attacker_options),
         }
 
     @property
@@ -378,7 +440,7 @@ class Experiment:
                 raise ValueError(
                     f"config[{role!r}] must be {{'name': ..., 'options': {{...}}}}, got {entry!r}"
                 )
-            extra = set(entry) - {"name", "options"}
+            extra = set(entry) - {"name", "options", MODEL_DIGEST_KEY}
             if extra:
                 raise ValueError(f"config[{role!r}] has unknown key(s) {sorted(extra)}")
             return entry["name"], _check_mapping(
@@ -449,6 +511,7 @@ def _players(config: Mapping[str, Any]) -> tuple[GameSpec, Player, Player]:
     key = canonical_json(dict(config))
     entry = _PLAYERS.get(key)
     if entry is None:
+        check_model_digests(config)
         entry = Experiment.from_config(config).build()
         _PLAYERS[key] = entry
         while len(_PLAYERS) > _CACHE_SIZE:
