@@ -438,6 +438,12 @@ def test_train_subcommand_runs(tmp_path, capsys):
     assert "saved" in capsys.readouterr().out
     saved = load_config(tmp_path)
     assert saved["role"] == "attacker" and saved["env_kwargs"]["opponent"] == "zero"
+    before = (tmp_path / "model.zip").read_bytes()
+    again = ["train", "attacker", "--opponent", "zero", "--timesteps", "64", "--quiet",
+             "--out", str(tmp_path)]  # fmt: skip
+    assert main(again) == 2  # a saved model is never replaced silently
+    assert "--overwrite" in capsys.readouterr().err
+    assert (tmp_path / "model.zip").read_bytes() == before
 
 
 # ---------------------------------------------------------------- two players

@@ -868,6 +868,7 @@ def train(
     tensorboard: str | os.PathLike[str] | None = None,
     verbose: int = 1,
     log_interval: int = 10,
+    overwrite: bool = True,
 ) -> dict[str, Any]:
     """Train ``config`` and save ``model.zip``, ``config.json`` and ``evaluations.json``.
 
@@ -885,6 +886,9 @@ def train(
         SB3 verbosity (1: the logger's tables on stdout).
     log_interval : int
         PPO: log every ``log_interval`` rollouts; SAC: every ``log_interval`` episodes.
+    overwrite : bool
+        With ``False``, an ``out`` that already holds a ``model.zip`` or a
+        ``config.json`` is refused (ValueError) before anything is trained or written.
 
     Returns
     -------
@@ -895,6 +899,11 @@ def train(
         ``final_eval``, ``best_eval``, ``versions``.
     """
     out = Path(out)
+    if not overwrite and any((out / name).exists() for name in ("model.zip", CONFIG_NAME)):
+        raise ValueError(
+            f"--out {str(out)!r} already holds a saved model; choose another directory or "
+            "pass --overwrite to replace it"
+        )
     out.mkdir(parents=True, exist_ok=True)
     threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
@@ -1008,6 +1017,7 @@ def run_from_args(args: argparse.Namespace, role: str) -> int:
         progress_bar=args.progress_bar,
         tensorboard=args.tensorboard,
         verbose=0 if args.quiet else 1,
+        overwrite=args.overwrite,
     )
     final = data.get("final_eval") or {}
     rate = final.get("win_rate")

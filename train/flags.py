@@ -120,6 +120,11 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         help="SB3 policy_kwargs, e.g. '{\"net_arch\": [128, 128]}'",
     )
     parser.add_argument("--out", required=True, help="output directory (model.zip, config.json)")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a model already saved in --out (otherwise that is an error)",
+    )
     parser.add_argument("--progress-bar", action="store_true", help="a progress bar on stderr")
     parser.add_argument("--tensorboard", metavar="DIR", help="also log for TensorBoard here")
     parser.add_argument(
