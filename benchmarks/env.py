@@ -186,14 +186,21 @@ def main(argv: list[str] | None = None) -> None:
         TARGET_VECTOR,
     )
 
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
+    import importlib
+
+    spread = None
+    for version in ("simple_spread_v4", "simple_spread_v3"):  # mpe2 >= 1.2 ships v4
+        try:
+            spread = importlib.import_module(f"mpe2.{version}")
+            break
+        except ImportError:
+            continue
+    if spread is None:
         print("mpe2 is not installed (pip install mpe2): no MPE baseline")
         return
-    mpe = simple_spread_v3.parallel_env(N=3, continuous_actions=True)
+    mpe = spread.parallel_env(N=3, continuous_actions=True)
     _row(
-        "baseline: MPE simple_spread_v3 (N=3, continuous), parallel",
+        f"baseline: MPE {version} (N=3, continuous), parallel",
         _rate(_parallel_loop(mpe), sec, rep),
         "steps/s",
     )
