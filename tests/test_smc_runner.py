@@ -367,3 +367,17 @@ def test_ray_executor_gives_the_local_table(tmp_path, ray_cluster):
     assert without_timing(local) == without_timing(remote)
     with Store(tmp_path / "r.sqlite") as store:
         assert store.runs(remote.config_id) == reference_records(config, 16, 8)
+
+
+def test_ctrl_c_during_a_submission_is_delivered_after_it():
+    # A KeyboardInterrupt inside ProcessPoolExecutor.submit would leave the pool's
+    # shutdown lock held and hang the abort path: SIGINT waits for the submission.
+    from vformation.smc.runner import _sigint_deferred
+
+    reached = False
+    with pytest.raises(KeyboardInterrupt):
+        with _sigint_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            reached = True  # not interrupted inside
+    assert reached

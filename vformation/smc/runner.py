@@ -36,6 +36,7 @@ A game is written at module level so that worker processes can import it::
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 import os
@@ -334,6 +335,34 @@ def _worker_init(parent_pid: int) -> None:
     threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
 
 
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold back Ctrl-C where it must not interrupt; raise it on leaving.
+
+    ``ProcessPoolExecutor.submit`` holds the pool's shutdown lock (and may spawn a
+    worker) while it runs; a KeyboardInterrupt raised inside it would leave the lock
+    held, and the ``shutdown`` of the abort path would then wait for it forever. While
+    inside, SIGINT only sets a flag (Python runs signal handlers in the main thread,
+    whichever thread the signal reached); on leaving, the old handler is back and a
+    held-back Ctrl-C is raised as KeyboardInterrupt. Outside the main thread (where no
+    handler can be set) this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        if callable(previous):
+            previous(signal.SIGINT, None)
+        elif previous != signal.SIG_IGN:
+            raise KeyboardInterrupt
+
+
 def _abort_pool(pool: ProcessPoolExecutor, pending: dict) -> None:
     for future in pending:
         future.cancel()
@@ -347,6 +376,9 @@ def _abort_pool(pool: ProcessPoolExecutor, pending: dict) -> None:
             process.terminate()
     for process in processes:
         process.join(timeout=5)
+        if process.is_alive():  # ignored SIGTERM: do not let it hold the exit up
+            process.kill()
+            process.join(timeout=5)
 
 
 def _run_pool(
@@ -372,7 +404,9 @@ def _run_pool(
                 i = next(todo, None)
                 if i is None:
                     break
-                pending[pool.submit(play, config, i, master_seed)] = i
+                with _sigint_deferred():
+                    future = pool.submit(play, config, i, master_seed)
+                pending[future] = i
             if not pending:
                 break
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
