@@ -228,9 +228,13 @@ def test_sequential_undecided_uses_all_runs(tmp_path):
 
 
 # ------------------------------------------------------------ interruption, resume
+# The child restores Python's Ctrl-C handler: a test run started in the background of a
+# non-interactive shell inherits SIGINT as ignored, and Python then keeps it ignored.
 _CHILD = textwrap.dedent(
     """
+    import signal
     import sys
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from tests.test_smc_runner import bernoulli_game
     from vformation.smc import run_smc
     try:
@@ -375,9 +379,14 @@ def test_ctrl_c_during_a_submission_is_delivered_after_it():
     from vformation.smc.runner import _sigint_deferred
 
     reached = False
-    with pytest.raises(KeyboardInterrupt):
-        with _sigint_deferred():
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)
-            reached = True  # not interrupted inside
-    assert reached
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # see _CHILD
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with _sigint_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)
+                reached = True  # not interrupted inside
+        assert reached
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
