@@ -294,8 +294,45 @@ def encode_plan(
     return out.reshape(-1)
 
 
+class _PlanProblem:
+    """What both planning problems share: the birds in the flock, the horizon, the
+    encoding, the per-bird radius of the decision box, and the batch check of ``X``."""
+
+    def _init_common(self) -> None:
+        """Validate and store ``pos, vel, alive, horizon, encoding`` (frozen dataclass)."""
+        pos, vel, alive, idx = _flock_arrays(self.pos, self.vel, self.alive)
+        if not (isinstance(self.horizon, int | np.integer) and self.horizon >= 1):
+            raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
+        polar = _check_encoding(self.encoding)
+        set_ = object.__setattr__
+        for name, value in (("pos", pos), ("vel", vel), ("alive", alive), ("idx", idx)):
+            set_(self, name, value)
+        set_(self, "horizon", int(self.horizon))
+        set_(self, "_polar", polar)
+
+    @property
+    def nvars(self) -> int:
+        """Decision variables ``2 * B_alive * h``."""
+        return 2 * self.idx.size * self.horizon
+
+    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lb, ub)`` of the decision vector, each ``(nvars,)``."""
+        return plan_bounds(self.radius, self.horizon, self.encoding)
+
+    def _batch(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        Xc = np.ascontiguousarray(X, dtype=np.float64)
+        if Xc.ndim != 2 or Xc.shape[1] != self.nvars:
+            raise ValueError(f"X must have shape (p, {self.nvars}), got {np.shape(X)}")
+        return Xc
+
+    def encode(self, vectors: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Decision vector of planned vectors ``(h, B, 2)`` (accelerations or displacements,
+        clipped onto the box's disc)."""
+        return encode_plan(np.asarray(vectors)[:, self.idx], self.radius, self.encoding)
+
+
 @dataclass(frozen=True)
-class ControlProblem:
+class ControlProblem(_PlanProblem):
     """The controller's planning problem at one state: a batched objective for PSO.
 
     Parameters
@@ -324,32 +361,12 @@ class ControlProblem:
     _polar: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        pos, vel, alive, idx = _flock_arrays(self.pos, self.vel, self.alive)
-        if not (isinstance(self.horizon, int | np.integer) and self.horizon >= 1):
-            raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
-        polar = _check_encoding(self.encoding)
-        radius = self.config.rho * np.linalg.norm(vel[idx], axis=1)
-        set_ = object.__setattr__
-        for name, value in (("pos", pos), ("vel", vel), ("alive", alive)):
-            set_(self, name, value)
-        set_(self, "horizon", int(self.horizon))
-        set_(self, "idx", idx)
-        set_(self, "radius", radius)
-        set_(self, "_polar", polar)
-
-    @property
-    def nvars(self) -> int:
-        """Decision variables ``2 * B_alive * h``."""
-        return 2 * self.idx.size * self.horizon
-
-    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(lb, ub)`` of the decision vector, each ``(nvars,)``."""
-        return plan_bounds(self.radius, self.horizon, self.encoding)
+        self._init_common()
+        radius = self.config.rho * np.linalg.norm(self.vel[self.idx], axis=1)
+        object.__setattr__(self, "radius", radius)
 
     def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        Xc = np.ascontiguousarray(X, dtype=np.float64)
-        if Xc.ndim != 2 or Xc.shape[1] != self.nvars:
-            raise ValueError(f"X must have shape (p, {self.nvars}), got {np.shape(X)}")
+        Xc = self._batch(X)
         out = np.empty(Xc.shape[0])
         c = self.config
         _control_kernel(
@@ -366,13 +383,9 @@ class ControlProblem:
         out[:, self.idx] = vec
         return out
 
-    def encode(self, accelerations: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Decision vector of planned accelerations ``(h, B, 2)`` (clipped onto the bound)."""
-        return encode_plan(np.asarray(accelerations)[:, self.idx], self.radius, self.encoding)
-
 
 @dataclass(frozen=True)
-class AttackProblem:
+class AttackProblem(_PlanProblem):
     """The attacker's planning problem at one state: a batched objective for PSO.
 
     Parameters
@@ -406,38 +419,19 @@ class AttackProblem:
     _polar: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        pos, vel, alive, idx = _flock_arrays(self.pos, self.vel, self.alive)
-        if not (isinstance(self.horizon, int | np.integer) and self.horizon >= 1):
-            raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
+        self._init_common()
         if not (isinstance(self.n_displaced, int | np.integer) and self.n_displaced >= 1):
             raise ValueError(f"n_displaced must be an integer >= 1, got {self.n_displaced!r}")
         m = float(self.max_displacement)
         if not (math.isfinite(m) and m >= 0.0):
             raise ValueError(f"max_displacement must be a finite float >= 0, got {m!r}")
-        polar = _check_encoding(self.encoding)
         set_ = object.__setattr__
-        for name, value in (("pos", pos), ("vel", vel), ("alive", alive)):
-            set_(self, name, value)
-        set_(self, "horizon", int(self.horizon))
         set_(self, "n_displaced", int(self.n_displaced))
         set_(self, "max_displacement", m)
-        set_(self, "idx", idx)
-        set_(self, "radius", np.full(idx.size, m))
-        set_(self, "_polar", polar)
-
-    @property
-    def nvars(self) -> int:
-        """Decision variables ``2 * B_alive * h``."""
-        return 2 * self.idx.size * self.horizon
-
-    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(lb, ub)`` of the decision vector, each ``(nvars,)``."""
-        return plan_bounds(self.radius, self.horizon, self.encoding)
+        set_(self, "radius", np.full(self.idx.size, m))
 
     def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        Xc = np.ascontiguousarray(X, dtype=np.float64)
-        if Xc.ndim != 2 or Xc.shape[1] != self.nvars:
-            raise ValueError(f"X must have shape (p, {self.nvars}), got {np.shape(X)}")
+        Xc = self._batch(X)
         out = np.empty(Xc.shape[0])
         c = self.config
         _attack_kernel(
@@ -460,10 +454,6 @@ class AttackProblem:
             keep = np.argsort(-norm2[tau], kind="stable")[:n_keep]
             out[tau, self.idx[keep]] = vec[tau, keep]
         return out
-
-    def encode(self, displacements: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Decision vector of planned displacements ``(h, B, 2)`` (clipped onto ``M``)."""
-        return encode_plan(np.asarray(displacements)[:, self.idx], self.radius, self.encoding)
 
 
 def control_objective(
