@@ -46,10 +46,10 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from vformation_env.collisions import state_collides
+from vformation_env.collisions import CLOSER_TOL
 from vformation_env.config import FlockConfig
-from vformation_env.dynamics import step_inplace
-from vformation_env.fitness import state_fitness
+from vformation_env.fitness import lane_fitness, lane_work
+from vformation_env.lanes import LANES, cos_sin
 
 __all__ = [
     "CARTESIAN",
@@ -94,46 +94,140 @@ def _decode_pair(a, b, radius, polar):  # pragma: no cover - compiled
     return a, b
 
 
+@numba.njit(cache=True, nogil=True)
+def _lane_arrays(n_birds, alive):  # pragma: no cover - compiled
+    """Structure-of-arrays flocks for one chunk of plans and the flock's members."""
+    members = np.empty(n_birds, dtype=np.int64)
+    n_alive = 0
+    for i in range(n_birds):
+        if alive[i]:
+            members[n_alive] = i
+            n_alive += 1
+    lane_pos = np.empty((4, n_birds, LANES))  # px, py, vx, vy
+    return members[:n_alive], lane_pos, np.empty((4, LANES)), lane_work(n_birds)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _control_kernel(
     X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max, d_min, out
 ):  # pragma: no cover - compiled
-    n_part = X.shape[0]
+    # A chunk of plans at a time, one plan per lane: decoding, the dynamics
+    # (step_inplace), the collision test (state_collides) and the fitness all run as
+    # loops over lanes that LLVM vectorises. Same operations as the scalar kernels,
+    # so the same bits, except cos/sin and the fitness's exp/atan (vformation_env.lanes).
+    n_part, n_vars = X.shape
     n_birds = pos.shape[0]
     n_fly = idx.shape[0]
-    p = np.empty((n_birds, 2))
-    v = np.empty((n_birds, 2))
-    p0 = np.empty((n_birds, 2))
-    acc = np.zeros((n_birds, 2))
-    scratch = np.empty((3, n_birds))
-    for k in range(n_part):
+    members, lane, terms, work = _lane_arrays(n_birds, alive)
+    px, py, vx, vy = lane[0], lane[1], lane[2], lane[3]
+    x0 = np.empty((n_birds, LANES))
+    y0 = np.empty((n_birds, LANES))
+    xt = np.empty((n_vars, LANES))
+    best = np.empty(LANES)
+    bad = np.empty(LANES)  # 1.0: the plan collides or stops a bird
+    for c0 in range(0, n_part, LANES):
+        n = min(LANES, n_part - c0)
+        for k in range(n):
+            for col in range(n_vars):
+                xt[col, k] = X[c0 + k, col]
         for i in range(n_birds):
-            p[i, 0] = pos[i, 0]
-            p[i, 1] = pos[i, 1]
-            v[i, 0] = vel[i, 0]
-            v[i, 1] = vel[i, 1]
-        best = math.inf
+            for k in range(n):
+                px[i, k] = pos[i, 0]
+                py[i, k] = pos[i, 1]
+                vx[i, k] = vel[i, 0]
+                vy[i, k] = vel[i, 1]
+                x0[i, k] = pos[i, 0]
+                y0[i, k] = pos[i, 1]
+        for k in range(n):
+            best[k] = math.inf
+            bad[k] = 0.0
         for tau in range(horizon):
             base = 2 * tau * n_fly
             for q in range(n_fly):
-                ax, ay = _decode_pair(X[k, base + 2 * q], X[k, base + 2 * q + 1], radius[q], polar)
-                acc[idx[q], 0] = ax
-                acc[idx[q], 1] = ay
+                _lane_step(
+                    xt[base + 2 * q],
+                    xt[base + 2 * q + 1],
+                    n,
+                    idx[q],
+                    radius[q],
+                    polar,
+                    px,
+                    py,
+                    vx,
+                    vy,
+                    rho,
+                    v_max,
+                )
             if tau == 0:
-                for i in range(n_birds):
-                    p0[i, 0] = p[i, 0]
-                    p0[i, 1] = p[i, 1]
-            step_inplace(p, v, acc, rho, v_max)
-            if tau == 0 and state_collides(p0, p, alive, d_min):
-                best = math.inf
-                break
-            j_val = state_fitness(p, v, alive, w, d0, lam, theta, scratch)[0]
-            if j_val == math.inf:  # a bird at zero speed: the plan is infeasible
-                best = math.inf
-                break
-            if j_val < best:
-                best = j_val
-        out[k] = best
+                for a in range(members.shape[0]):
+                    for b in range(a + 1, members.shape[0]):
+                        _lane_collides(x0, y0, px, py, members[a], members[b], n, d_min, bad)
+            lane_fitness(px, py, vx, vy, n, members, alive, w, d0, lam, theta, work, terms)
+            for k in range(n):
+                j_val = terms[0, k]
+                bad[k] = 1.0 if j_val == math.inf else bad[k]  # a bird at zero speed
+                best[k] = min(best[k], j_val)
+        for k in range(n):
+            out[c0 + k] = math.inf if bad[k] > 0.0 else best[k]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _lane_step(xa, xb, n, i, radius, polar, px, py, vx, vy, rho, v_max):  # pragma: no cover
+    """Decode bird ``i``'s planned acceleration in every lane and step it (d = 0)."""
+    for k in range(n):
+        a = xa[k]
+        b = xb[k]
+        if polar:
+            cos_b, sin_b = cos_sin(b)
+            ax = a * cos_b
+            ay = a * sin_b
+        else:
+            n2 = a * a + b * b
+            outside = n2 > radius * radius
+            s = radius / math.sqrt(n2 if outside else 1.0)
+            ax = a * s if outside else a
+            ay = b * s if outside else b
+        # vformation_env.dynamics.step_inplace, its branches as selects
+        vxi = vx[i, k]
+        vyi = vy[i, k]
+        na = math.sqrt(ax * ax + ay * ay)
+        bound = rho * math.sqrt(vxi * vxi + vyi * vyi)
+        clip = na > bound
+        s = bound / (na if clip else 1.0)
+        ax = ax * s if clip else ax
+        ay = ay * s if clip else ay
+        nvx = vxi + ax
+        nvy = vyi + ay
+        if v_max > 0.0:
+            sp = math.sqrt(nvx * nvx + nvy * nvy)
+            cap = sp > v_max
+            f = v_max / (sp if cap else 1.0)
+            nvx = nvx * f if cap else nvx
+            nvy = nvy * f if cap else nvy
+        vx[i, k] = nvx
+        vy[i, k] = nvy
+        px[i, k] += nvx
+        py[i, k] += nvy
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _lane_collides(x0, y0, px, py, i, j, n, d_min, bad):  # pragma: no cover - compiled
+    """vformation_env.collisions.state_collides for the pair ``(i, j)`` in every lane."""
+    for k in range(n):
+        rx = x0[j, k] - x0[i, k]
+        ry = y0[j, k] - y0[i, k]
+        drx = (px[j, k] - x0[j, k]) - (px[i, k] - x0[i, k])
+        dry = (py[j, k] - y0[j, k]) - (py[i, k] - y0[i, k])
+        dd = drx * drx + dry * dry
+        moving = dd > 0.0
+        s = min(max(-(rx * drx + ry * dry) / (dd if moving else 1.0), 0.0), 1.0)
+        s = s if moving else 0.0
+        cx = rx + s * drx
+        cy = ry + s * dry
+        closest = math.sqrt(cx * cx + cy * cy)
+        start = math.sqrt(rx * rx + ry * ry)
+        hit = (closest < d_min) & ((start >= d_min) | (closest < start - CLOSER_TOL))
+        bad[k] = 1.0 if hit else bad[k]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -144,43 +238,68 @@ def _attack_kernel(
     n_birds = pos.shape[0]
     n_fly = idx.shape[0]
     n_keep = min(n_displaced, n_fly)
-    p = np.empty((n_birds, 2))
     dx = np.empty(n_fly)
     dy = np.empty(n_fly)
     n2 = np.empty(n_fly)
     taken = np.zeros(n_fly, dtype=np.bool_)
-    scratch = np.empty((3, n_birds))
-    for k in range(n_part):
-        for i in range(n_birds):
-            p[i, 0] = pos[i, 0]
-            p[i, 1] = pos[i, 1]
-        worst = math.inf  # lowest J along the plan; the attacker maximises it
+    members, lane, terms, work = _lane_arrays(n_birds, alive)
+    worst = np.empty(LANES)  # lowest J along each plan; the attacker maximises it
+    for i in range(n_birds):  # a = 0: the velocities never change
+        for k in range(LANES):
+            lane[2, i, k] = vel[i, 0]
+            lane[3, i, k] = vel[i, 1]
+    for c0 in range(0, n_part, LANES):
+        n = min(LANES, n_part - c0)
+        for k in range(n):
+            worst[k] = math.inf
+            for i in range(n_birds):
+                lane[0, i, k] = pos[i, 0]
+                lane[1, i, k] = pos[i, 1]
         for tau in range(horizon):
             base = 2 * tau * n_fly
-            for q in range(n_fly):
-                ex, ey = _decode_pair(X[k, base + 2 * q], X[k, base + 2 * q + 1], bound, polar)
-                dx[q] = ex
-                dy[q] = ey
-                n2[q] = ex * ex + ey * ey
-                taken[q] = False
-            # project_displacement: the n_keep largest norms (ties: lower index), rest 0
-            for _ in range(n_keep):
-                arg = -1
+            for k in range(n):
                 for q in range(n_fly):
-                    if not taken[q] and (arg < 0 or n2[q] > n2[arg]):
-                        arg = q
-                taken[arg] = True
-            for i in range(n_birds):
-                p[i, 0] += vel[i, 0]
-                p[i, 1] += vel[i, 1]
-            for q in range(n_fly):
-                if taken[q]:
-                    p[idx[q], 0] += dx[q]
-                    p[idx[q], 1] += dy[q]
-            j_val = state_fitness(p, vel, alive, w, d0, lam, theta, scratch)[0]
-            if j_val < worst:
-                worst = j_val
-        out[k] = -worst
+                    xq = X[c0 + k, base + 2 * q]
+                    yq = X[c0 + k, base + 2 * q + 1]
+                    ex, ey = _decode_pair(xq, yq, bound, polar)
+                    dx[q] = ex
+                    dy[q] = ey
+                    n2[q] = ex * ex + ey * ey
+                    taken[q] = False
+                # project_displacement: the n_keep largest norms (ties: lower index), rest 0
+                for _ in range(n_keep):
+                    arg = -1
+                    for q in range(n_fly):
+                        if not taken[q] and (arg < 0 or n2[q] > n2[arg]):
+                            arg = q
+                    taken[arg] = True
+                for i in range(n_birds):
+                    lane[0, i, k] += vel[i, 0]
+                    lane[1, i, k] += vel[i, 1]
+                for q in range(n_fly):
+                    if taken[q]:
+                        lane[0, idx[q], k] += dx[q]
+                        lane[1, idx[q], k] += dy[q]
+            lane_fitness(
+                lane[0],
+                lane[1],
+                lane[2],
+                lane[3],
+                n,
+                members,
+                alive,
+                w,
+                d0,
+                lam,
+                theta,
+                work,
+                terms,
+            )
+            for k in range(n):
+                if terms[0, k] < worst[k]:
+                    worst[k] = terms[0, k]
+        for k in range(n):
+            out[c0 + k] = -worst[k]
 
 
 # --------------------------------------------------------------------------- problems

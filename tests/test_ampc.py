@@ -38,18 +38,18 @@ CHEAP = {"beta": 1.0, "iters_per_var": 3}
 # --------------------------------------------------------------------------- reference
 
 
-def reference_control(x, problem: ControlProblem) -> float:
+def reference_control(x, problem: ControlProblem, cfg: FlockConfig = CFG) -> float:
     """Slow NumPy rollout of one plan with the public model functions."""
     acc = problem.accelerations(x)
     pos, vel, alive = problem.pos, problem.vel, problem.alive
     best = math.inf
     for tau in range(problem.horizon):
-        nxt, nvel = vf.step(pos, vel, acc[tau], rho=CFG.rho)
-        if tau == 0 and collision_pairs(pos, nxt, alive, CFG.d_min).any():
+        nxt, nvel = vf.step(pos, vel, acc[tau], rho=cfg.rho, v_max=cfg.v_max)
+        if tau == 0 and collision_pairs(pos, nxt, alive, cfg.d_min).any():
             return math.inf
         if np.any((np.einsum("bk,bk->b", nvel, nvel) == 0.0) & alive):
             return math.inf
-        best = min(best, float(vf.fitness(nxt, nvel, alive).J))
+        best = min(best, float(vf.fitness(nxt, nvel, alive, cfg).J))
         pos, vel = nxt, nvel
     return best
 
@@ -79,23 +79,33 @@ def random_state(rng, n_birds=7, spread=0.3):
 
 
 @pytest.mark.parametrize("encoding", ["polar", "cartesian"])
-def test_control_objective_equals_numpy_rollout(encoding):
+@pytest.mark.parametrize(
+    ("n_plans", "cfg"),
+    [
+        (25, CFG),
+        (130, CFG),  # several chunks of lanes, a partial last one
+        (70, FlockConfig(v_max=0.9, rho=0.5)),  # the speed cap
+        (70, FlockConfig(theta=math.pi / 4)),  # a cone wider than the lane kernel's
+    ],
+)
+def test_control_objective_equals_numpy_rollout(encoding, n_plans, cfg):
     rng = np.random.default_rng(11)
     n_inf = 0
     for trial in range(12):
         pos, vel, alive = random_state(rng)
         h = 1 + trial % 3
-        problem = ControlProblem(pos, vel, alive, h, encoding, CFG)
+        problem = ControlProblem(pos, vel, alive, h, encoding, cfg)
         lb, ub = problem.bounds()
-        X = lb + (ub - lb) * rng.random((25, lb.size))
+        X = lb + (ub - lb) * rng.random((n_plans, lb.size))
         X[0] = 0.0  # the zero plan
         got = problem(X)
-        want = np.array([reference_control(x, problem) for x in X])
+        want = np.array([reference_control(x, problem, cfg) for x in X])
         assert np.array_equal(np.isinf(got), np.isinf(want))
         fin = np.isfinite(want)
         np.testing.assert_allclose(got[fin], want[fin], rtol=1e-12, atol=1e-12)
         n_inf += int(np.sum(~fin))
-    assert n_inf > 0  # some random plans collide: the +inf branch was exercised
+    if cfg is CFG:
+        assert n_inf > 0  # some random plans collide: the +inf branch was exercised
 
 
 @pytest.mark.parametrize("encoding", ["polar", "cartesian"])
@@ -111,6 +121,22 @@ def test_attack_objective_equals_numpy_rollout(encoding, n_displaced):
         got = problem(X)
         want = np.array([reference_attack(x, problem) for x in X])
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("encoding", ["polar", "cartesian"])
+def test_objectives_do_not_depend_on_how_plans_are_batched(encoding):
+    # plans are scored in chunks of lanes; a plan's value must not depend on its chunk
+    rng = np.random.default_rng(21)
+    pos, vel, alive = random_state(rng)
+    for problem in (
+        ControlProblem(pos, vel, alive, 2, encoding, CFG),
+        AttackProblem(pos, vel, alive, 2, encoding, 2, 0.75, CFG),
+    ):
+        lb, ub = problem.bounds()
+        X = lb + (ub - lb) * rng.random((150, lb.size))
+        whole = problem(X)
+        parts = np.concatenate([problem(X[:1]), problem(X[1:70]), problem(X[70:])])
+        np.testing.assert_array_equal(whole, parts)
 
 
 def test_attack_displacements_follow_the_budget():

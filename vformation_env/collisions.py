@@ -22,7 +22,7 @@ from vformation_env.fitness import as_flock_arrays
 
 #: A pair already closer than d_min collides only if it gets closer by more than this:
 #: rounding alone (two birds moving in parallel) must not make a plan infeasible.
-_CLOSER_TOL = 1e-9
+CLOSER_TOL = 1e-9
 
 __all__ = ["closest_approach", "collision_pairs", "count_collisions", "state_collides"]
 
@@ -75,7 +75,7 @@ def collision_pairs(
     p0, p1, alive_a = as_flock_arrays(pos, next_pos, alive, min_birds=1)
     closest = closest_approach(p0, p1)
     start = np.linalg.norm(p0[..., None, :, :] - p0[..., :, None, :], axis=-1)
-    hit = (closest < d_min) & ((start >= d_min) | (closest < start - _CLOSER_TOL))
+    hit = (closest < d_min) & ((start >= d_min) | (closest < start - CLOSER_TOL))
     hit &= alive_a[..., None, :] & alive_a[..., :, None]
     n_birds = p0.shape[-2]
     hit &= ~np.eye(n_birds, dtype=bool)
@@ -116,6 +116,6 @@ def state_collides(pos, next_pos, alive, d_min):
             closest = math.sqrt(cx * cx + cy * cy)
             if closest < d_min:
                 start = math.sqrt(rx * rx + ry * ry)
-                if start >= d_min or closest < start - _CLOSER_TOL:
+                if start >= d_min or closest < start - CLOSER_TOL:
                     return True
     return False

@@ -41,9 +41,18 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vformation_env import lanes
 from vformation_env.config import FlockConfig
 
-__all__ = ["FitnessTerms", "fitness", "fitness_unchecked", "state_fitness", "as_flock_arrays"]
+__all__ = [
+    "FitnessTerms",
+    "as_flock_arrays",
+    "fitness",
+    "fitness_unchecked",
+    "lane_fitness",
+    "lane_work",
+    "state_fitness",
+]
 
 _SQRT2_8 = 8.0 * math.sqrt(2.0)
 #: exp(-q) for q above this is below 5e-18: such a term cannot change any result
@@ -178,12 +187,109 @@ def state_fitness(pos, vel, alive, w, d0, lam, theta, scratch):
 def _fitness_kernel(pos, vel, alive, w, d0, lam, theta, out):
     n_states, n_birds = pos.shape[0], pos.shape[1]
     scratch = np.empty((3, n_birds))
-    for k in range(n_states):
-        j_val, vm, cv, ub = state_fitness(pos[k], vel[k], alive[k], w, d0, lam, theta, scratch)
-        out[k, 0] = j_val
-        out[k, 1] = vm
-        out[k, 2] = cv
-        out[k, 3] = ub
+    if n_states < 2:  # no lanes to fill: skip their work arrays
+        for k in range(n_states):
+            j_val, vm, cv, ub = state_fitness(pos[k], vel[k], alive[k], w, d0, lam, theta, scratch)
+            out[k, 0] = j_val
+            out[k, 1] = vm
+            out[k, 2] = cv
+            out[k, 3] = ub
+        return
+    lane_ok = theta <= lanes.THETA_LIMIT
+    px = np.empty((n_birds, lanes.LANES))
+    py = np.empty((n_birds, lanes.LANES))
+    vx = np.empty((n_birds, lanes.LANES))
+    vy = np.empty((n_birds, lanes.LANES))
+    lane_scratch = np.empty((3, n_birds, lanes.LANES))
+    lane_acc = np.empty((7, lanes.LANES))
+    lane_out = np.empty((4, lanes.LANES))
+    members = np.empty(n_birds, dtype=np.int64)
+    for c0 in range(0, n_states, lanes.LANES):
+        n = min(lanes.LANES, n_states - c0)
+        same_mask = lane_ok and n > 1
+        for k in range(c0 + 1, c0 + n):
+            for i in range(n_birds):
+                if alive[k, i] != alive[c0, i]:
+                    same_mask = False
+        if not same_mask:  # one state, a mixed mask or a wide cone: state by state
+            for k in range(c0, c0 + n):
+                j_val, vm, cv, ub = state_fitness(
+                    pos[k], vel[k], alive[k], w, d0, lam, theta, scratch
+                )
+                out[k, 0] = j_val
+                out[k, 1] = vm
+                out[k, 2] = cv
+                out[k, 3] = ub
+            continue
+        n_alive = 0
+        for i in range(n_birds):
+            if alive[c0, i]:
+                members[n_alive] = i
+                n_alive += 1
+        for i in range(n_birds):
+            for k in range(n):
+                px[i, k] = pos[c0 + k, i, 0]
+                py[i, k] = pos[c0 + k, i, 1]
+                vx[i, k] = vel[c0 + k, i, 0]
+                vy[i, k] = vel[c0 + k, i, 1]
+        lanes.chunk_fitness(
+            px,
+            py,
+            vx,
+            vy,
+            n,
+            members[:n_alive],
+            w,
+            d0,
+            lam,
+            theta,
+            lane_scratch,
+            lane_acc,
+            lane_out,
+        )
+        for k in range(n):
+            for c in range(4):
+                out[c0 + k, c] = lane_out[c, k]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def lane_fitness(px, py, vx, vy, n, members, alive, w, d0, lam, theta, work, out):
+    """Fitness terms of ``n`` flocks stored one per lane, for any cone half-angle.
+
+    :func:`~vformation_env.lanes.chunk_fitness` where its ``atan`` covers the cone
+    (``theta <= pi/6``), else :func:`state_fitness` flock by flock. Arguments as
+    ``chunk_fitness``; ``alive`` is the ``(B,)`` mask of which ``members`` are the
+    indices and ``work`` a :func:`lane_work` tuple. Writes ``out[0..3, :n]``.
+    """
+    lane_scratch, lane_acc, p_tmp, v_tmp, scratch = work
+    if theta <= lanes.THETA_LIMIT:
+        lanes.chunk_fitness(
+            px, py, vx, vy, n, members, w, d0, lam, theta, lane_scratch, lane_acc, out
+        )
+        return
+    for k in range(n):
+        for i in range(px.shape[0]):
+            p_tmp[i, 0] = px[i, k]
+            p_tmp[i, 1] = py[i, k]
+            v_tmp[i, 0] = vx[i, k]
+            v_tmp[i, 1] = vy[i, k]
+        j_val, vm, cv, ub = state_fitness(p_tmp, v_tmp, alive, w, d0, lam, theta, scratch)
+        out[0, k] = j_val
+        out[1, k] = vm
+        out[2, k] = cv
+        out[3, k] = ub
+
+
+@numba.njit(cache=True, nogil=True)
+def lane_work(n_birds):
+    """Work arrays of :func:`lane_fitness` for flocks of ``n_birds`` birds."""
+    return (
+        np.empty((3, n_birds, lanes.LANES)),
+        np.empty((7, lanes.LANES)),
+        np.empty((n_birds, 2)),
+        np.empty((n_birds, 2)),
+        np.empty((3, n_birds)),
+    )
 
 
 def fitness_unchecked(

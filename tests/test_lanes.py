@@ -1,0 +1,139 @@
+"""The lane (SIMD) fitness kernel: its arithmetic exp and atan, and agreement with the
+scalar kernel and the NumPy oracle on every kind of batch it serves."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import pytest
+
+import vformation_env as vf
+from tests.fitness_oracle import oracle_fitness
+from vformation_env import lanes
+from vformation_env.config import FlockConfig
+from vformation_env.fitness import _fitness_kernel, fitness_unchecked, state_fitness
+
+
+@numba.njit
+def _exp_neg_all(q):
+    out = np.empty_like(q)
+    for k in range(q.shape[0]):
+        out[k] = lanes.exp_neg(q[k])
+    return out
+
+
+@numba.njit
+def _atan_all(x):
+    out = np.empty_like(x)
+    for k in range(x.shape[0]):
+        out[k] = lanes.atan_small(x[k])
+    return out
+
+
+def test_exp_neg_matches_libm_over_the_range_used():
+    q = np.concatenate([np.linspace(0.0, 44.0, 400_001), [0.0, 1e-300, 5e-324, 40.0]])
+    exact = np.exp(-q)
+    rel = np.abs(_exp_neg_all(q) - exact) / exact
+    assert rel.max() < 5e-16
+    assert _exp_neg_all(np.array([0.0]))[0] == 1.0
+
+
+def test_atan_small_matches_libm_on_the_cone():
+    t = math.tan(math.pi / 6)
+    x = np.concatenate([np.linspace(-t, t, 400_001), [0.0, -0.0, 1e-300, t, -t]])
+    err = np.abs(_atan_all(x) - np.arctan(x))
+    assert err.max() < 2.5e-16
+    assert lanes.THETA_LIMIT == pytest.approx(math.pi / 6)
+
+
+def _scalar(pos, vel, alive, c):
+    out = np.empty((pos.shape[0], 4))
+    scratch = np.empty((3, pos.shape[1]))
+    for k in range(pos.shape[0]):
+        out[k] = state_fitness(pos[k], vel[k], alive[k], c.w, c.d0, c.lam, c.theta, scratch)
+    return out
+
+
+def _batches(rng, n, n_birds):
+    pos0, vel0 = vf.ideal_v(n_birds, heading=0.4, speed=0.8)
+    yield (
+        "near V",
+        pos0 + rng.normal(0, 0.3, (n, n_birds, 2)),
+        vel0 + rng.normal(0, 0.1, (n, n_birds, 2)),
+    )
+    yield "uniform", rng.uniform(0, 5, (n, n_birds, 2)), rng.uniform(0.25, 0.75, (n, n_birds, 2))
+    yield "clustered", rng.normal(0, 0.6, (n, n_birds, 2)), rng.normal(0.5, 0.3, (n, n_birds, 2))
+    # exact geometry: axis-aligned velocities, birds abreast, in line, on the cone edge
+    pos = np.zeros((n, n_birds, 2))
+    spacing = rng.choice([0.5, 1.0, 2.0 - (0.5 - math.pi / 8)], n)
+    pos[:, :, 1] = np.arange(n_birds) * spacing[:, None]
+    pos[:, :, 0] = rng.integers(-2, 3, (n, n_birds)).astype(float)
+    vel = np.zeros((n, n_birds, 2))
+    vel[:, :, 0] = 0.7
+    yield "axis-aligned", pos, vel
+
+
+@pytest.mark.parametrize("n_birds", [2, 3, 7, 15])
+@pytest.mark.parametrize("n", [1, 63, 64, 65, 200])
+def test_lane_kernel_matches_scalar_kernel_and_oracle(n_birds, n):
+    rng = np.random.default_rng(1000 * n_birds + n)
+    c = FlockConfig()
+    for name, pos, vel in _batches(rng, n, n_birds):
+        pos = np.ascontiguousarray(pos)
+        vel = np.ascontiguousarray(vel)
+        alive = np.ones((n, n_birds), dtype=bool)
+        got = fitness_unchecked(pos, vel, alive)
+        np.testing.assert_allclose(got, _scalar(pos, vel, alive, c), rtol=1e-12, atol=1e-13)
+        ref = oracle_fitness(pos, vel, alive)
+        np.testing.assert_allclose(got[:, 0], ref[0], rtol=1e-9, atol=1e-13, err_msg=name)
+
+
+def test_shared_mask_is_exact_and_mixed_masks_fall_back():
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(0, 6, (130, 7, 2))
+    vel = rng.uniform(0.25, 0.75, (130, 7, 2))
+    shared = np.ones((130, 7), dtype=bool)
+    shared[:, [1, 4]] = False
+    got = fitness_unchecked(pos, vel, shared)
+    smaller = fitness_unchecked(
+        np.ascontiguousarray(pos[:, shared[0]]),
+        np.ascontiguousarray(vel[:, shared[0]]),
+        np.ones((130, 5), dtype=bool),
+    )
+    np.testing.assert_array_equal(got, smaller)  # removed birds ignored exactly
+    mixed = rng.random((130, 7)) < 0.7
+    mixed[:, :2] = True
+    np.testing.assert_array_equal(
+        fitness_unchecked(pos, vel, mixed), _scalar(pos, vel, mixed, FlockConfig())
+    )
+
+
+def test_zero_speed_lane_is_infinite_and_leaves_the_others_alone():
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(0, 6, (70, 7, 2))
+    vel = rng.uniform(0.25, 0.75, (70, 7, 2))
+    vel[5, 3] = 0.0
+    alive = np.ones((70, 7), dtype=bool)
+    out = fitness_unchecked(pos, vel, alive)
+    assert out[5, 0] == math.inf and np.isnan(out[5, 1:]).all()
+    keep = np.arange(70) != 5
+    np.testing.assert_allclose(
+        out[keep],
+        _scalar(pos[keep], vel[keep], alive[keep], FlockConfig()),
+        rtol=1e-12,
+        atol=1e-13,
+    )
+
+
+@pytest.mark.parametrize("theta", [math.pi / 12, math.pi / 6, math.pi / 4, 1.4])
+def test_every_cone_angle(theta):
+    rng = np.random.default_rng(5)
+    c = FlockConfig(theta=theta)
+    pos = rng.normal(0, 1.5, (100, 7, 2))
+    vel = rng.normal(0.5, 0.3, (100, 7, 2))
+    alive = np.ones((100, 7), dtype=bool)
+    out = np.empty((100, 4))
+    _fitness_kernel(pos, vel, alive, c.w, c.d0, c.lam, c.theta, out)
+    np.testing.assert_allclose(out, _scalar(pos, vel, alive, c), rtol=1e-12, atol=1e-13)

@@ -1,0 +1,344 @@
+"""The fitness of many flocks at once, one flock per SIMD lane.
+
+:func:`~vformation_env.fitness.state_fitness` walks the ordered pairs of one flock
+and branches on each pair (in front or behind, blocking or not, upwash or downwash).
+Those branches depend on the data, so on a batch of flocks about a third of the time
+goes to mispredicted branches. Here the loop order is turned around: for each pair of
+birds ``(i, j)`` an inner loop runs over a *chunk* of flocks stored
+structure-of-arrays (``px[bird, lane]``), every branch becomes a select, and LLVM
+vectorises the inner loop. That needs ``exp`` and ``atan`` written as plain
+arithmetic (below); ``erf`` is only needed where it has not saturated
+(``|z| < 6``), which is rare, so a lane that needs it is flagged and its bird's
+upwash sum is recomputed with the scalar code afterwards.
+
+Values agree with the scalar kernel to a few units in the last place (the
+polynomial ``exp`` and ``atan`` are accurate to about ``2e-16``); the tests hold
+both to the NumPy oracle.
+
+Every flock of a chunk must have the same birds in the flock (the planners' case:
+one mask for a whole swarm); :func:`~vformation_env.fitness.fitness_unchecked`
+sends chunks with mixed masks to the scalar kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+from numba.core import types
+from numba.extending import intrinsic
+
+__all__ = ["LANES", "THETA_LIMIT", "atan_small", "chunk_fitness", "cos_sin", "exp_neg"]
+
+#: Flocks per chunk: enough for the vector loops to pay off, small enough that a
+#: chunk's arrays stay in the L1 cache.
+LANES = 64
+
+_SQRT2_8 = 8.0 * math.sqrt(2.0)
+_EXP_CUTOFF = 40.0  # same exact skips as fitness.py
+_ERF_SATURATED = 6.0
+_HALF_INV_03 = 0.5 / 0.3
+_HALF_INV_07 = 0.5 / 0.7
+
+# exp(-q) = 2**-m * exp(-r) with m = round(q / ln 2), |r| <= ln(2) / 2 (Cody-Waite
+# split of ln 2), 2**-m built from the bits of m (exact), exp(-r) by a degree-11
+# polynomial. atan(x) = x * P(x**2) for |x| <= tan(pi/6) by a degree-12 polynomial
+# in x**2. Both polynomials interpolate at Chebyshev nodes, solved in 40-digit
+# arithmetic; measured worst errors 2.3e-16 (relative) and 1.2e-16 (absolute), see
+# tests/test_lanes.py.
+_LN2_HI = 0.6931471803691238  # 0x3FE62E42FEE00000: m * _LN2_HI is exact for m < 2**11
+_LN2_LO = 1.9082149292705877e-10
+_INV_LN2 = 1.0 / math.log(2.0)
+(_E0, _E1, _E2, _E3, _E4, _E5, _E6, _E7, _E8, _E9, _E10, _E11) = (
+    1.0,
+    -1.0,
+    0.5000000000000019,
+    -0.1666666666666668,
+    0.04166666666648666,
+    -0.00833333333331949,
+    0.0013888888952696516,
+    -0.00019841269890340666,
+    2.4801485074105115e-05,
+    -2.7557240604663896e-06,
+    2.763279054211718e-07,
+    -2.511015364692893e-08,
+)
+(_A0, _A1, _A2, _A3, _A4, _A5, _A6, _A7, _A8, _A9, _A10, _A11, _A12) = (
+    1.0,
+    -0.3333333333332182,
+    0.19999999998056223,
+    -0.1428571415633257,
+    0.1111110661726018,
+    -0.0909081570446535,
+    0.07691053271896826,
+    -0.06655264173943586,
+    0.05810357173432846,
+    -0.04943556731012611,
+    0.0376320095261553,
+    -0.02163673098515392,
+    0.006623519794136648,
+)
+#: the largest |x| atan_small is accurate for, and so the largest cone half-angle
+#: theta the lane kernel serves (a larger theta goes to the scalar kernel)
+ATAN_LIMIT = math.tan(math.pi / 6.0) * (1.0 + 1e-7)
+THETA_LIMIT = math.pi / 6.0
+
+
+@intrinsic
+def fma(typingctx, a, b, c):  # pragma: no cover - compiled
+    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``; vectorisable)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def exp_neg(q):  # pragma: no cover - compiled
+    """``exp(-q)`` for ``0 <= q <= 44`` in plain arithmetic (vectorisable)."""
+    m = int(q * _INV_LN2 + 0.5)
+    r = (q - m * _LN2_HI) - m * _LN2_LO
+    p = _E11
+    p = fma(p, r, _E10)
+    p = fma(p, r, _E9)
+    p = fma(p, r, _E8)
+    p = fma(p, r, _E7)
+    p = fma(p, r, _E6)
+    p = fma(p, r, _E5)
+    p = fma(p, r, _E4)
+    p = fma(p, r, _E3)
+    p = fma(p, r, _E2)
+    p = fma(p, r, _E1)
+    p = fma(p, r, _E0)
+    # 2**-m for 0 <= m < 64, one power-of-two factor per bit of m
+    p *= 0.5 if m & 1 else 1.0
+    p *= 0.25 if m & 2 else 1.0
+    p *= 0.0625 if m & 4 else 1.0
+    p *= 2.0**-8 if m & 8 else 1.0
+    p *= 2.0**-16 if m & 16 else 1.0
+    p *= 2.0**-32 if m & 32 else 1.0
+    return p
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def atan_small(x):  # pragma: no cover - compiled
+    """``atan(x)`` for ``|x| <= tan(pi/6)`` in plain arithmetic (vectorisable)."""
+    t = x * x
+    p = _A12
+    p = fma(p, t, _A11)
+    p = fma(p, t, _A10)
+    p = fma(p, t, _A9)
+    p = fma(p, t, _A8)
+    p = fma(p, t, _A7)
+    p = fma(p, t, _A6)
+    p = fma(p, t, _A5)
+    p = fma(p, t, _A4)
+    p = fma(p, t, _A3)
+    p = fma(p, t, _A2)
+    p = fma(p, t, _A1)
+    p = fma(p, t, _A0)
+    return x * p
+
+
+# sin and cos: b = n * pi/2 + r, |r| <= pi/4 (Cody-Waite split of pi/2, exact for
+# |n| < 2**20), Taylor polynomials of sin r and cos r (remainders below 1e-18).
+_PIO2_HI = 1.5707963267341256
+_PIO2_LO = 6.077100506506192e-11
+_TWO_OVER_PI = 2.0 / math.pi
+_S3, _S5, _S7, _S9, _S11, _S13, _S15, _S17 = (
+    (-1.0) ** k / math.factorial(2 * k + 1) for k in range(1, 9)
+)
+_C2, _C4, _C6, _C8, _C10, _C12, _C14, _C16 = (
+    (-1.0) ** k / math.factorial(2 * k) for k in range(1, 9)
+)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def cos_sin(b):  # pragma: no cover - compiled
+    """``(cos b, sin b)`` for ``|b| < 1e5`` in plain arithmetic (vectorisable)."""
+    nf = math.floor(b * _TWO_OVER_PI + 0.5)
+    r = (b - nf * _PIO2_HI) - nf * _PIO2_LO
+    t = r * r
+    s = _S17
+    s = fma(s, t, _S15)
+    s = fma(s, t, _S13)
+    s = fma(s, t, _S11)
+    s = fma(s, t, _S9)
+    s = fma(s, t, _S7)
+    s = fma(s, t, _S5)
+    s = fma(s, t, _S3)
+    s = fma(s * t, r, r)
+    c = _C16
+    c = fma(c, t, _C14)
+    c = fma(c, t, _C12)
+    c = fma(c, t, _C10)
+    c = fma(c, t, _C8)
+    c = fma(c, t, _C6)
+    c = fma(c, t, _C4)
+    c = fma(c, t, _C2)
+    c = fma(c, t, 1.0)
+    quadrant = int(nf) & 3
+    cos_b = c if quadrant == 0 else (-s if quadrant == 1 else (-c if quadrant == 2 else s))
+    sin_b = s if quadrant == 0 else (c if quadrant == 1 else (-s if quadrant == 2 else -c))
+    return cos_b, sin_b
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def chunk_fitness(
+    px, py, vx, vy, n, members, w, d0, lam, theta, scratch, acc, out
+):  # pragma: no cover - compiled
+    """Fitness terms of ``n`` flocks stored one per lane (compiled; no validation).
+
+    Parameters
+    ----------
+    px, py, vx, vy : float64 arrays, shape ``(B, LANES)``
+        Positions and velocities, lane ``k`` holding flock ``k``; lanes ``>= n`` are
+        ignored.
+    n : int
+        Number of flocks, ``1 <= n <= LANES``.
+    members : int64 array, shape ``(A,)``
+        Indices of the birds in the flock (the same for every lane).
+    w, d0, lam, theta : float
+        Model constants.
+    scratch : float64 array, shape ``(3, B, LANES)``; acc : ``(7, LANES)``
+        Work space, overwritten.
+    out : float64 array, shape ``(4, LANES)``
+        Rows ``J, vm, cv, ub`` for lanes ``< n``. ``J = inf`` (parts NaN) for a flock
+        with a bird at zero speed.
+    """
+    n_alive = members.shape[0]
+    spd = scratch[0]
+    ux = scratch[1]
+    uy = scratch[2]
+    vm = acc[0]
+    cv = acc[1]
+    um = acc[2]
+    up = acc[3]
+    stopped = acc[4]
+    erf_z = acc[5]
+    erf_w = acc[6]
+    for k in range(n):
+        vm[k] = 0.0
+        cv[k] = 0.0
+        um[k] = 0.0
+        stopped[k] = 0.0
+    for a in range(n_alive):
+        i = members[a]
+        for k in range(n):
+            s = math.sqrt(vx[i, k] * vx[i, k] + vy[i, k] * vy[i, k])
+            stopped[k] += 1.0 if s == 0.0 else 0.0
+            s_safe = s if s > 0.0 else 1.0
+            spd[i, k] = s
+            ux[i, k] = vx[i, k] / s_safe
+            uy[i, k] = vy[i, k] / s_safe
+
+    for a in range(n_alive):
+        i = members[a]
+        for b in range(a + 1, n_alive):
+            j = members[b]
+            for k in range(n):
+                dx = vx[i, k] - vx[j, k]
+                dy = vy[i, k] - vy[j, k]
+                den = spd[i, k] + spd[j, k]
+                vm[k] += (dx * dx + dy * dy) / (den * den)
+
+    tan_theta = math.tan(theta)
+    cone_lo = 0.5 * math.pi - theta
+    cone_hi = 0.5 * math.pi + theta
+    half_pi = 0.5 * math.pi
+    inv_theta = 1.0 / theta
+    lat_up = 2.0 * w - lam
+    lat_down = w - lam
+    for a in range(n_alive):
+        i = members[a]
+        for k in range(n):
+            up[k] = 0.0
+        for b in range(n_alive):
+            if b == a:
+                continue
+            j = members[b]
+            # A first, cheap pass: in a swarm's chunk the lanes are variations of one
+            # flock, and for most pairs j is behind i or too far for up- or downwash
+            # in every lane.
+            n_live = 0
+            for k in range(n):
+                uxi = ux[i, k]
+                uyi = uy[i, k]
+                rx = px[j, k] - px[i, k]
+                ry = py[j, k] - py[i, k]
+                ahead = uxi * rx + uyi * ry + 0.0
+                lat = abs(uxi * ry - uyi * rx)
+                dl = lat - lat_up
+                da = ahead - d0
+                q_up = 2.5 * (dl * dl + da * da)
+                q_down = lat * lat * _HALF_INV_03 + ahead * ahead * _HALF_INV_07
+                q = q_up if lat >= lat_down else q_down
+                live = (ahead >= 0.0) & (((lat - w) < tan_theta * ahead) | (q < _EXP_CUTOFF))
+                n_live += 1 if live else 0
+            if n_live == 0:
+                continue
+            n_erf = 0
+            for k in range(n):
+                uxi = ux[i, k]
+                uyi = uy[i, k]
+                rx = px[j, k] - px[i, k]
+                ry = py[j, k] - py[i, k]
+                ahead = uxi * rx + uyi * ry + 0.0
+                lat = abs(uxi * ry - uyi * rx)
+                front = ahead >= 0.0
+
+                # clear view: as state_fitness, with both edges of the blocked
+                # interval written as pi/2 - atan(x / ahead), |x| < tan(theta)
+                t_ah = tan_theta * ahead
+                blocks = front & ((lat - w) < t_ah)
+                inv_ahead = 1.0 / (ahead if ahead > 0.0 else 1.0)
+                lo_in = t_ah > lat + w
+                hi_in = (w - lat) < t_ah
+                x_lo = (lat + w) * inv_ahead if lo_in else 0.0
+                x_hi = (lat - w) * inv_ahead if hi_in else 0.0
+                lo = half_pi - atan_small(x_lo) if lo_in else cone_lo
+                hi = max(half_pi - atan_small(x_hi), cone_lo) if hi_in else cone_hi
+                cv[k] += (hi - lo) * inv_theta if blocks else 0.0
+
+                # upwash (in front, lateral >= w - lambda) or downwash (behind it)
+                dl = lat - lat_up
+                da = ahead - d0
+                q_up = 2.5 * (dl * dl + da * da)
+                q_down = lat * lat * _HALF_INV_03 + ahead * ahead * _HALF_INV_07
+                upwash = lat >= lat_down
+                q = q_up if upwash else q_down
+                active = front & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
+                z = _SQRT2_8 * (lat - lat_down)
+                sm = 1.0 if z >= 0.0 else -1.0  # erf(z) where it has saturated
+                cos_ij = uxi * ux[j, k] + uyi * uy[j, k]
+                factor = cos_ij if upwash else 1.0
+                fe = factor * exp_neg(q if q < _EXP_CUTOFF else 0.0) if active else 0.0
+                up[k] += fe * sm
+                needs_erf = abs(z) < _ERF_SATURATED
+                erf_z[k] = z
+                erf_w[k] = fe if needs_erf else 0.0
+                n_erf += 1 if needs_erf & active else 0
+            if n_erf > 0:
+                # erf where it has not saturated: rare, so by the scalar libm call
+                for k in range(n):
+                    if erf_w[k] != 0.0:
+                        z = erf_z[k]
+                        up[k] += erf_w[k] * (math.erf(z) - (1.0 if z >= 0.0 else -1.0))
+        for k in range(n):
+            um[k] += min(up[k], 1.0)
+
+    for k in range(n):
+        ub = n_alive - um[k]
+        j_val = vm[k] * vm[k] + cv[k] * cv[k] + (ub - 1.0) * (ub - 1.0)
+        if stopped[k] > 0.0:
+            out[0, k] = math.inf
+            out[1, k] = math.nan
+            out[2, k] = math.nan
+            out[3, k] = math.nan
+        else:
+            out[0, k] = j_val
+            out[1, k] = vm[k]
+            out[2, k] = cv[k]
+            out[3, k] = ub
