@@ -30,11 +30,16 @@ displacements that keep the flock out of a V at every planned step (it wins only
 counted step is a V). No collision term: collisions are the attacker's gain, not a
 constraint.
 
-The whole swarm is evaluated in one compiled call: the loops over particles, steps
-and birds are inside numba and call the model's own compiled kernels
-(:func:`~vformation_env.fitness.state_fitness`,
-:func:`~vformation_env.collisions.state_collides`,
-:func:`~vformation_env.dynamics.step_inplace`).
+The whole swarm is evaluated in one compiled call, a chunk of
+:data:`~vformation_env.lanes.LANES` plans at a time with one plan per SIMD lane: the
+decoding, the dynamics (the operations of
+:func:`~vformation_env.dynamics.step_inplace`), the first step's collision test (those
+of :func:`~vformation_env.collisions.state_collides`) and the fitness
+(:func:`~vformation_env.fitness.lane_fitness`) are loops over the lanes that LLVM
+vectorises. They agree with the scalar model functions to about ``1e-15`` (``cos``,
+``sin``, ``exp`` and ``atan`` are computed by the polynomials of
+:mod:`vformation_env.lanes`); the tests hold them to NumPy rollouts with the public
+functions.
 """
 
 from __future__ import annotations

@@ -25,11 +25,16 @@ Only birds whose ``alive`` flag is set take part. A signed zero ``ahead = -0.0``
 sign of a zero.
 
 The public :func:`fitness` validates its input. The compiled kernels below it
-(:func:`state_fitness`, :func:`fitness_unchecked`) assume clean float64 input and
-are what the planners call on their hot paths. They skip work that cannot change
-the result beyond double precision: Gaussian factors ``exp(-q)`` with ``q > 40``
-(below ``5e-18``), ``erf(z)`` for ``z >= 6`` (exactly 1.0 in double precision) and
-the view angles of pairs that do not block.
+(:func:`state_fitness` for one flock, :func:`fitness_unchecked` for a batch and
+:func:`lane_fitness` for a chunk of flocks stored one per SIMD lane) assume clean
+float64 input and are what the planners call on their hot paths. Batches go through
+the lane kernel of :mod:`vformation_env.lanes` (about 1.6-2x faster than flock by
+flock) wherever a chunk of flocks shares one mask and ``theta <= pi/6``; the rest goes
+flock by flock through :func:`state_fitness`. Both agree to about ``1e-15``. They
+skip work that cannot change the result beyond double precision: Gaussian factors
+``exp(-q)`` with ``q > 40`` (below ``5e-18``), ``erf(z)`` for ``z >= 6`` (exactly 1.0 in
+double precision) and the view angles of pairs that do not block (the lane kernel
+skips a pair of birds when it can matter in none of the chunk's flocks).
 """
 
 from __future__ import annotations
