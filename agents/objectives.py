@@ -128,6 +128,7 @@ def _control_kernel(
     x0 = np.empty((n_birds, LANES))
     y0 = np.empty((n_birds, LANES))
     xt = np.empty((n_vars, LANES))
+    acc = np.empty((3, n_fly, LANES))  # decoded accelerations (x, y, squared norm)
     best = np.empty(LANES)
     bad = np.empty(LANES)  # 1.0: the plan collides or stops a bird
     for c0 in range(0, n_part, LANES):
@@ -149,20 +150,9 @@ def _control_kernel(
         for tau in range(horizon):
             base = 2 * tau * n_fly
             for q in range(n_fly):
-                _lane_step(
-                    xt[base + 2 * q],
-                    xt[base + 2 * q + 1],
-                    n,
-                    idx[q],
-                    radius[q],
-                    polar,
-                    px,
-                    py,
-                    vx,
-                    vy,
-                    rho,
-                    v_max,
-                )
+                xa, xb = xt[base + 2 * q], xt[base + 2 * q + 1]
+                _lane_decode(xa, xb, n, radius[q], polar, acc, q)
+                _lane_step(acc, q, n, idx[q], px, py, vx, vy, rho, v_max)
             if tau == 0:
                 for a in range(members.shape[0]):
                     for b in range(a + 1, members.shape[0]):
@@ -177,21 +167,11 @@ def _control_kernel(
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _lane_step(xa, xb, n, i, radius, polar, px, py, vx, vy, rho, v_max):  # pragma: no cover
-    """Decode bird ``i``'s planned acceleration in every lane and step it (d = 0)."""
+def _lane_step(acc, q, n, i, px, py, vx, vy, rho, v_max):  # pragma: no cover - compiled
+    """Step bird ``i`` in every lane (d = 0) with the accelerations ``acc[0:2, q]``."""
     for k in range(n):
-        a = xa[k]
-        b = xb[k]
-        if polar:
-            cos_b, sin_b = cos_sin(b)
-            ax = a * cos_b
-            ay = a * sin_b
-        else:
-            n2 = a * a + b * b
-            outside = n2 > radius * radius
-            s = radius / math.sqrt(n2 if outside else 1.0)
-            ax = a * s if outside else a
-            ay = b * s if outside else b
+        ax = acc[0, q, k]
+        ay = acc[1, q, k]
         # vformation_env.dynamics.step_inplace, its branches as selects
         vxi = vx[i, k]
         vyi = vy[i, k]
@@ -239,72 +219,90 @@ def _lane_collides(x0, y0, px, py, i, j, n, d_min, bad):  # pragma: no cover - c
 def _attack_kernel(
     X, pos, vel, alive, idx, bound, horizon, polar, n_displaced, w, d0, lam, theta, out
 ):  # pragma: no cover - compiled
-    n_part = X.shape[0]
+    # As _control_kernel: a chunk of plans at a time, one per lane.
+    n_part, n_vars = X.shape
     n_birds = pos.shape[0]
     n_fly = idx.shape[0]
     n_keep = min(n_displaced, n_fly)
-    dx = np.empty(n_fly)
-    dy = np.empty(n_fly)
-    n2 = np.empty(n_fly)
-    taken = np.zeros(n_fly, dtype=np.bool_)
     members, lane, terms, work = _lane_arrays(n_birds, alive)
+    px, py, vx, vy = lane[0], lane[1], lane[2], lane[3]
+    xt = np.empty((n_vars, LANES))
+    disp = np.empty((3, n_fly, LANES))  # x, y, squared norm of each bird's displacement
+    taken = np.empty((n_fly, LANES))  # 1.0: displaced this step
+    pick = np.empty((2, LANES))  # this round's largest norm and its bird
     worst = np.empty(LANES)  # lowest J along each plan; the attacker maximises it
     for i in range(n_birds):  # a = 0: the velocities never change
         for k in range(LANES):
-            lane[2, i, k] = vel[i, 0]
-            lane[3, i, k] = vel[i, 1]
+            vx[i, k] = vel[i, 0]
+            vy[i, k] = vel[i, 1]
     for c0 in range(0, n_part, LANES):
         n = min(LANES, n_part - c0)
         for k in range(n):
+            for col in range(n_vars):
+                xt[col, k] = X[c0 + k, col]
+        for i in range(n_birds):
+            for k in range(n):
+                px[i, k] = pos[i, 0]
+                py[i, k] = pos[i, 1]
+        for k in range(n):
             worst[k] = math.inf
-            for i in range(n_birds):
-                lane[0, i, k] = pos[i, 0]
-                lane[1, i, k] = pos[i, 1]
         for tau in range(horizon):
             base = 2 * tau * n_fly
-            for k in range(n):
+            for q in range(n_fly):
+                _lane_decode(xt[base + 2 * q], xt[base + 2 * q + 1], n, bound, polar, disp, q)
+                for k in range(n):
+                    taken[q, k] = 0.0
+            # project_displacement: the n_keep largest norms (ties: lower index), rest 0
+            for _ in range(n_keep):
+                for k in range(n):
+                    pick[0, k] = -1.0
+                    pick[1, k] = -1.0
                 for q in range(n_fly):
-                    xq = X[c0 + k, base + 2 * q]
-                    yq = X[c0 + k, base + 2 * q + 1]
-                    ex, ey = _decode_pair(xq, yq, bound, polar)
-                    dx[q] = ex
-                    dy[q] = ey
-                    n2[q] = ex * ex + ey * ey
-                    taken[q] = False
-                # project_displacement: the n_keep largest norms (ties: lower index), rest 0
-                for _ in range(n_keep):
-                    arg = -1
-                    for q in range(n_fly):
-                        if not taken[q] and (arg < 0 or n2[q] > n2[arg]):
-                            arg = q
-                    taken[arg] = True
-                for i in range(n_birds):
-                    lane[0, i, k] += vel[i, 0]
-                    lane[1, i, k] += vel[i, 1]
+                    for k in range(n):
+                        cand = (taken[q, k] == 0.0) & (
+                            (pick[1, k] < 0.0) | (disp[2, q, k] > pick[0, k])
+                        )
+                        pick[0, k] = disp[2, q, k] if cand else pick[0, k]
+                        pick[1, k] = q if cand else pick[1, k]
                 for q in range(n_fly):
-                    if taken[q]:
-                        lane[0, idx[q], k] += dx[q]
-                        lane[1, idx[q], k] += dy[q]
-            lane_fitness(
-                lane[0],
-                lane[1],
-                lane[2],
-                lane[3],
-                n,
-                members,
-                alive,
-                w,
-                d0,
-                lam,
-                theta,
-                work,
-                terms,
-            )
+                    for k in range(n):
+                        taken[q, k] = 1.0 if pick[1, k] == q else taken[q, k]
+            for i in range(n_birds):
+                for k in range(n):
+                    px[i, k] += vel[i, 0]
+                    py[i, k] += vel[i, 1]
+            for q in range(n_fly):
+                i = idx[q]
+                for k in range(n):
+                    moved = taken[q, k] > 0.0
+                    px[i, k] += disp[0, q, k] if moved else 0.0
+                    py[i, k] += disp[1, q, k] if moved else 0.0
+            lane_fitness(px, py, vx, vy, n, members, alive, w, d0, lam, theta, work, terms)
             for k in range(n):
-                if terms[0, k] < worst[k]:
-                    worst[k] = terms[0, k]
+                worst[k] = min(worst[k], terms[0, k])
         for k in range(n):
             out[c0 + k] = -worst[k]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _lane_decode(xa, xb, n, radius, polar, disp, q):  # pragma: no cover - compiled
+    """Bird ``q``'s planned vector in every lane (as _decode_pair) and its squared norm."""
+    for k in range(n):
+        a = xa[k]
+        b = xb[k]
+        if polar:
+            cos_b, sin_b = cos_sin(b)
+            ex = a * cos_b
+            ey = a * sin_b
+        else:
+            n2 = a * a + b * b
+            outside = n2 > radius * radius
+            s = radius / math.sqrt(n2 if outside else 1.0)
+            ex = a * s if outside else a
+            ey = b * s if outside else b
+        disp[0, q, k] = ex
+        disp[1, q, k] = ey
+        disp[2, q, k] = ex * ex + ey * ey
 
 
 # --------------------------------------------------------------------------- problems
