@@ -17,35 +17,40 @@ from vformation_env.fitness import _fitness_kernel, fitness_unchecked, state_fit
 
 
 @numba.njit
-def _exp_neg_all(q):
-    out = np.empty_like(q)
-    for k in range(q.shape[0]):
-        out[k] = lanes.exp_neg(q[k])
-    return out
-
-
-@numba.njit
-def _atan_all(x):
-    out = np.empty_like(x)
+def _elementwise(which, x):
+    """``exp_neg`` (which = 0), ``atan_small`` (1) or ``cos_sin`` (2) of every element."""
+    out = np.empty((2, x.shape[0]))
     for k in range(x.shape[0]):
-        out[k] = lanes.atan_small(x[k])
+        if which == 0:
+            out[0, k] = lanes.exp_neg(x[k])
+        elif which == 1:
+            out[0, k] = lanes.atan_small(x[k])
+        else:
+            out[0, k], out[1, k] = lanes.cos_sin(x[k])
     return out
 
 
 def test_exp_neg_matches_libm_over_the_range_used():
     q = np.concatenate([np.linspace(0.0, 44.0, 400_001), [0.0, 1e-300, 5e-324, 40.0]])
     exact = np.exp(-q)
-    rel = np.abs(_exp_neg_all(q) - exact) / exact
+    rel = np.abs(_elementwise(0, q)[0] - exact) / exact
     assert rel.max() < 5e-16
-    assert _exp_neg_all(np.array([0.0]))[0] == 1.0
+    assert _elementwise(0, np.array([0.0]))[0, 0] == 1.0
 
 
 def test_atan_small_matches_libm_on_the_cone():
     t = math.tan(math.pi / 6)
     x = np.concatenate([np.linspace(-t, t, 400_001), [0.0, -0.0, 1e-300, t, -t]])
-    err = np.abs(_atan_all(x) - np.arctan(x))
+    err = np.abs(_elementwise(1, x)[0] - np.arctan(x))
     assert err.max() < 2.5e-16
     assert lanes.THETA_LIMIT == pytest.approx(math.pi / 6)
+
+
+def test_cos_sin_match_libm_on_the_angles_used():
+    b = np.concatenate([np.linspace(-7.0, 14.0, 400_001), [0.0, math.pi / 2, math.pi]])
+    cos_b, sin_b = _elementwise(2, b)
+    assert np.abs(cos_b - np.cos(b)).max() < 2.5e-16
+    assert np.abs(sin_b - np.sin(b)).max() < 2.5e-16
 
 
 def _scalar(pos, vel, alive, c):

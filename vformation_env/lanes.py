@@ -49,7 +49,8 @@ _HALF_INV_07 = 0.5 / 0.7
 _LN2_HI = 0.6931471803691238  # 0x3FE62E42FEE00000: m * _LN2_HI is exact for m < 2**11
 _LN2_LO = 1.9082149292705877e-10
 _INV_LN2 = 1.0 / math.log(2.0)
-(_E0, _E1, _E2, _E3, _E4, _E5, _E6, _E7, _E8, _E9, _E10, _E11) = (
+#: exp(-r) ~ sum_k _EXP_COEF[k] r**k
+_EXP_COEF = (
     1.0,
     -1.0,
     0.5000000000000019,
@@ -63,7 +64,8 @@ _INV_LN2 = 1.0 / math.log(2.0)
     2.763279054211718e-07,
     -2.511015364692893e-08,
 )
-(_A0, _A1, _A2, _A3, _A4, _A5, _A6, _A7, _A8, _A9, _A10, _A11, _A12) = (
+#: atan(x) ~ x * sum_k _ATAN_COEF[k] x**(2k)
+_ATAN_COEF = (
     1.0,
     -0.3333333333332182,
     0.19999999998056223,
@@ -96,22 +98,20 @@ def fma(typingctx, a, b, c):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def horner(coef, x):  # pragma: no cover - compiled
+    """``sum_k coef[k] * x**k`` by Horner's rule with fused multiply-adds."""
+    p = coef[-1]
+    for k in range(len(coef) - 2, -1, -1):
+        p = fma(p, x, coef[k])
+    return p
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def exp_neg(q):  # pragma: no cover - compiled
     """``exp(-q)`` for ``0 <= q <= 44`` in plain arithmetic (vectorisable)."""
     m = int(q * _INV_LN2 + 0.5)
     r = (q - m * _LN2_HI) - m * _LN2_LO
-    p = _E11
-    p = fma(p, r, _E10)
-    p = fma(p, r, _E9)
-    p = fma(p, r, _E8)
-    p = fma(p, r, _E7)
-    p = fma(p, r, _E6)
-    p = fma(p, r, _E5)
-    p = fma(p, r, _E4)
-    p = fma(p, r, _E3)
-    p = fma(p, r, _E2)
-    p = fma(p, r, _E1)
-    p = fma(p, r, _E0)
+    p = horner(_EXP_COEF, r)
     # 2**-m for 0 <= m < 64, one power-of-two factor per bit of m
     p *= 0.5 if m & 1 else 1.0
     p *= 0.25 if m & 2 else 1.0
@@ -125,20 +125,7 @@ def exp_neg(q):  # pragma: no cover - compiled
 @numba.njit(cache=True, nogil=True, inline="always")
 def atan_small(x):  # pragma: no cover - compiled
     """``atan(x)`` for ``|x| <= tan(pi/6)`` in plain arithmetic (vectorisable)."""
-    t = x * x
-    p = _A12
-    p = fma(p, t, _A11)
-    p = fma(p, t, _A10)
-    p = fma(p, t, _A9)
-    p = fma(p, t, _A8)
-    p = fma(p, t, _A7)
-    p = fma(p, t, _A6)
-    p = fma(p, t, _A5)
-    p = fma(p, t, _A4)
-    p = fma(p, t, _A3)
-    p = fma(p, t, _A2)
-    p = fma(p, t, _A1)
-    p = fma(p, t, _A0)
+    p = horner(_ATAN_COEF, x * x)
     return x * p
 
 
@@ -147,12 +134,9 @@ def atan_small(x):  # pragma: no cover - compiled
 _PIO2_HI = 1.5707963267341256
 _PIO2_LO = 6.077100506506192e-11
 _TWO_OVER_PI = 2.0 / math.pi
-_S3, _S5, _S7, _S9, _S11, _S13, _S15, _S17 = (
-    (-1.0) ** k / math.factorial(2 * k + 1) for k in range(1, 9)
-)
-_C2, _C4, _C6, _C8, _C10, _C12, _C14, _C16 = (
-    (-1.0) ** k / math.factorial(2 * k) for k in range(1, 9)
-)
+#: sin(r) ~ r * sum_k _SIN_COEF[k] r**(2k), cos(r) ~ sum_k _COS_COEF[k] r**(2k)
+_SIN_COEF = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(9))
+_COS_COEF = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(9))
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -161,28 +145,32 @@ def cos_sin(b):  # pragma: no cover - compiled
     nf = math.floor(b * _TWO_OVER_PI + 0.5)
     r = (b - nf * _PIO2_HI) - nf * _PIO2_LO
     t = r * r
-    s = _S17
-    s = fma(s, t, _S15)
-    s = fma(s, t, _S13)
-    s = fma(s, t, _S11)
-    s = fma(s, t, _S9)
-    s = fma(s, t, _S7)
-    s = fma(s, t, _S5)
-    s = fma(s, t, _S3)
-    s = fma(s * t, r, r)
-    c = _C16
-    c = fma(c, t, _C14)
-    c = fma(c, t, _C12)
-    c = fma(c, t, _C10)
-    c = fma(c, t, _C8)
-    c = fma(c, t, _C6)
-    c = fma(c, t, _C4)
-    c = fma(c, t, _C2)
-    c = fma(c, t, 1.0)
+    s = r * horner(_SIN_COEF, t)
+    c = horner(_COS_COEF, t)
     quadrant = int(nf) & 3
     cos_b = c if quadrant == 0 else (-s if quadrant == 1 else (-c if quadrant == 2 else s))
     sin_b = s if quadrant == 0 else (c if quadrant == 1 else (-s if quadrant == 2 else -c))
     return cos_b, sin_b
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _ahead_lateral(px, py, ux, uy, i, j, k):  # pragma: no cover - compiled
+    """``(ahead_ij, lat_ij)`` in lane ``k``, with the operations of ``state_fitness``."""
+    rx = px[j, k] - px[i, k]
+    ry = py[j, k] - py[i, k]
+    ahead = ux[i, k] * rx + uy[i, k] * ry + 0.0
+    lat = abs(ux[i, k] * ry - uy[i, k] * rx)
+    return ahead, lat
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _wash_exponent(ahead, lat, lat_up, lat_down, d0):  # pragma: no cover - compiled
+    """``q`` of the upwash (``lat >= lat_down``) or downwash Gaussian ``exp(-q)``."""
+    dl = lat - lat_up
+    da = ahead - d0
+    q_up = 2.5 * (dl * dl + da * da)
+    q_down = lat * lat * _HALF_INV_03 + ahead * ahead * _HALF_INV_07
+    return q_up if lat >= lat_down else q_down
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -264,29 +252,15 @@ def chunk_fitness(
             # in every lane.
             n_live = 0
             for k in range(n):
-                uxi = ux[i, k]
-                uyi = uy[i, k]
-                rx = px[j, k] - px[i, k]
-                ry = py[j, k] - py[i, k]
-                ahead = uxi * rx + uyi * ry + 0.0
-                lat = abs(uxi * ry - uyi * rx)
-                dl = lat - lat_up
-                da = ahead - d0
-                q_up = 2.5 * (dl * dl + da * da)
-                q_down = lat * lat * _HALF_INV_03 + ahead * ahead * _HALF_INV_07
-                q = q_up if lat >= lat_down else q_down
+                ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
+                q = _wash_exponent(ahead, lat, lat_up, lat_down, d0)
                 live = (ahead >= 0.0) & (((lat - w) < tan_theta * ahead) | (q < _EXP_CUTOFF))
                 n_live += 1 if live else 0
             if n_live == 0:
                 continue
             n_erf = 0
             for k in range(n):
-                uxi = ux[i, k]
-                uyi = uy[i, k]
-                rx = px[j, k] - px[i, k]
-                ry = py[j, k] - py[i, k]
-                ahead = uxi * rx + uyi * ry + 0.0
-                lat = abs(uxi * ry - uyi * rx)
+                ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
                 front = ahead >= 0.0
 
                 # clear view: as state_fitness, with both edges of the blocked
@@ -303,16 +277,12 @@ def chunk_fitness(
                 cv[k] += (hi - lo) * inv_theta if blocks else 0.0
 
                 # upwash (in front, lateral >= w - lambda) or downwash (behind it)
-                dl = lat - lat_up
-                da = ahead - d0
-                q_up = 2.5 * (dl * dl + da * da)
-                q_down = lat * lat * _HALF_INV_03 + ahead * ahead * _HALF_INV_07
                 upwash = lat >= lat_down
-                q = q_up if upwash else q_down
+                q = _wash_exponent(ahead, lat, lat_up, lat_down, d0)
                 active = front & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
                 z = _SQRT2_8 * (lat - lat_down)
                 sm = 1.0 if z >= 0.0 else -1.0  # erf(z) where it has saturated
-                cos_ij = uxi * ux[j, k] + uyi * uy[j, k]
+                cos_ij = ux[i, k] * ux[j, k] + uy[i, k] * uy[j, k]
                 factor = cos_ij if upwash else 1.0
                 fe = factor * exp_neg(q if q < _EXP_CUTOFF else 0.0) if active else 0.0
                 up[k] += fe * sm
