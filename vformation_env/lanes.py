@@ -248,38 +248,41 @@ def chunk_fitness(
                 continue
             j = members[b]
             # A first, cheap pass: in a swarm's chunk the lanes are variations of one
-            # flock, and for most pairs j is behind i or too far for up- or downwash
-            # in every lane.
-            n_live = 0
-            for k in range(n):
-                ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
-                q = _wash_exponent(ahead, lat, lat_up, lat_down, d0)
-                live = (ahead >= 0.0) & (((lat - w) < tan_theta * ahead) | (q < _EXP_CUTOFF))
-                n_live += 1 if live else 0
-            if n_live == 0:
-                continue
-            n_erf = 0
+            # flock, and for most pairs j blocks i's view in no lane, and often is
+            # too far (or behind i) for up- or downwash in every lane.
+            n_block = 0
+            n_wash = 0
             for k in range(n):
                 ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
                 front = ahead >= 0.0
-
+                q = _wash_exponent(ahead, lat, lat_up, lat_down, d0)
+                n_block += 1 if front & ((lat - w) < tan_theta * ahead) else 0
+                wash = front & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
+                n_wash += 1 if wash else 0
+            if n_block > 0:
                 # clear view: as state_fitness, with both edges of the blocked
                 # interval written as pi/2 - atan(x / ahead), |x| < tan(theta)
-                t_ah = tan_theta * ahead
-                blocks = front & ((lat - w) < t_ah)
-                inv_ahead = 1.0 / (ahead if ahead > 0.0 else 1.0)
-                lo_in = t_ah > lat + w
-                hi_in = (w - lat) < t_ah
-                x_lo = (lat + w) * inv_ahead if lo_in else 0.0
-                x_hi = (lat - w) * inv_ahead if hi_in else 0.0
-                lo = half_pi - atan_small(x_lo) if lo_in else cone_lo
-                hi = max(half_pi - atan_small(x_hi), cone_lo) if hi_in else cone_hi
-                cv[k] += (hi - lo) * inv_theta if blocks else 0.0
-
-                # upwash (in front, lateral >= w - lambda) or downwash (behind it)
+                for k in range(n):
+                    ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
+                    t_ah = tan_theta * ahead
+                    blocks = (ahead >= 0.0) & ((lat - w) < t_ah)
+                    inv_ahead = 1.0 / (ahead if ahead > 0.0 else 1.0)
+                    lo_in = t_ah > lat + w
+                    hi_in = (w - lat) < t_ah
+                    x_lo = (lat + w) * inv_ahead if lo_in else 0.0
+                    x_hi = (lat - w) * inv_ahead if hi_in else 0.0
+                    lo = half_pi - atan_small(x_lo) if lo_in else cone_lo
+                    hi = max(half_pi - atan_small(x_hi), cone_lo) if hi_in else cone_hi
+                    cv[k] += (hi - lo) * inv_theta if blocks else 0.0
+            if n_wash == 0:
+                continue
+            # upwash (in front, lateral >= w - lambda) or downwash (behind it)
+            n_erf = 0
+            for k in range(n):
+                ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
                 upwash = lat >= lat_down
                 q = _wash_exponent(ahead, lat, lat_up, lat_down, d0)
-                active = front & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
+                active = (ahead >= 0.0) & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
                 z = _SQRT2_8 * (lat - lat_down)
                 sm = 1.0 if z >= 0.0 else -1.0  # erf(z) where it has saturated
                 cos_ij = ux[i, k] * ux[j, k] + uy[i, k] * uy[j, k]
