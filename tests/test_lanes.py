@@ -31,7 +31,7 @@ def _elementwise(which, x):
 
 
 def test_exp_neg_matches_libm_over_the_range_used():
-    q = np.concatenate([np.linspace(0.0, 44.0, 400_001), [0.0, 1e-300, 5e-324, 40.0]])
+    q = np.concatenate([np.linspace(0.0, 700.0, 400_001), [0.0, 1e-300, 5e-324, 40.0, 44.0]])
     exact = np.exp(-q)
     rel = np.abs(_elementwise(0, q)[0] - exact) / exact
     assert rel.max() < 5e-16

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 import numba
+from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
@@ -41,7 +42,7 @@ _HALF_INV_03 = 0.5 / 0.3
 _HALF_INV_07 = 0.5 / 0.7
 
 # exp(-q) = 2**-m * exp(-r) with m = round(q / ln 2), |r| <= ln(2) / 2 (Cody-Waite
-# split of ln 2), 2**-m built from the bits of m (exact), exp(-r) by a degree-11
+# split of ln 2), 2**-m by writing its exponent field (exact), exp(-r) by a degree-11
 # polynomial. atan(x) = x * P(x**2) for |x| <= tan(pi/6) by a degree-12 polynomial
 # in x**2. Both polynomials interpolate at Chebyshev nodes, solved in 40-digit
 # arithmetic; measured worst errors 2.3e-16 (relative) and 1.2e-16 (absolute), see
@@ -97,6 +98,17 @@ def fma(typingctx, a, b, c):  # pragma: no cover - compiled
     return sig, codegen
 
 
+@intrinsic
+def _as_float64(typingctx, bits):  # pragma: no cover - compiled
+    """The float64 whose IEEE-754 bit pattern is the int64 ``bits`` (a bit cast)."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def horner(coef, x):  # pragma: no cover - compiled
     """``sum_k coef[k] * x**k`` by Horner's rule with fused multiply-adds."""
@@ -108,18 +120,11 @@ def horner(coef, x):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def exp_neg(q):  # pragma: no cover - compiled
-    """``exp(-q)`` for ``0 <= q <= 44`` in plain arithmetic (vectorisable)."""
+    """``exp(-q)`` for ``0 <= q <= 700`` in plain arithmetic (vectorisable)."""
     m = int(q * _INV_LN2 + 0.5)
     r = (q - m * _LN2_HI) - m * _LN2_LO
     p = horner(_EXP_COEF, r)
-    # 2**-m for 0 <= m < 64, one power-of-two factor per bit of m
-    p *= 0.5 if m & 1 else 1.0
-    p *= 0.25 if m & 2 else 1.0
-    p *= 0.0625 if m & 4 else 1.0
-    p *= 2.0**-8 if m & 8 else 1.0
-    p *= 2.0**-16 if m & 16 else 1.0
-    p *= 2.0**-32 if m & 32 else 1.0
-    return p
+    return p * _as_float64((1023 - m) << 52)  # 2**-m, exactly, for 0 <= m < 1023
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
