@@ -2,18 +2,21 @@
 
 :func:`~vformation_env.fitness.state_fitness` walks the ordered pairs of one flock
 and branches on each pair (in front or behind, blocking or not, upwash or downwash).
-Those branches depend on the data, so on a batch of flocks about a third of the time
-goes to mispredicted branches. Here the loop order is turned around: for each pair of
-birds ``(i, j)`` an inner loop runs over a *chunk* of flocks stored
-structure-of-arrays (``px[bird, lane]``), every branch becomes a select, and LLVM
-vectorises the inner loop. That needs ``exp`` and ``atan`` written as plain
-arithmetic (below); ``erf`` is only needed where it has not saturated
-(``|z| < 6``), which is rare, so a lane that needs it is flagged and its bird's
-upwash sum is recomputed with the scalar code afterwards.
+On a batch of different flocks those branches are unpredictable. Here the loop order
+is turned around: for each ordered pair of birds ``(i, j)`` an inner loop runs over a
+*chunk* of up to :data:`LANES` flocks stored structure-of-arrays (``px[bird, lane]``),
+every branch becomes a select, and LLVM vectorises the inner loop. A cheap first pass
+over the chunk tells whether ``j`` can block ``i`` or wash it in any lane; the
+clear-view and the wash passes run only where it can.
 
-Values agree with the scalar kernel to a few units in the last place (the
-polynomial ``exp`` and ``atan`` are accurate to about ``2e-16``); the tests hold
-both to the NumPy oracle.
+That needs ``exp`` and ``atan`` as plain arithmetic (:func:`exp_neg`,
+:func:`atan_small`; :func:`cos_sin` serves the planners' polar decoding). ``erf`` is
+needed only where it has not saturated (``|z| < 6``), which is rare: the vector pass
+takes ``erf(z)`` as ``sign(z)`` and the few lanes that need it are corrected with
+libm's ``erf`` afterwards. The geometry (``ahead``, ``lat``) and every threshold test
+use the same operations as ``state_fitness``, so every discontinuous decision is the
+scalar kernel's, bit for bit; the values agree to a few units in the last place
+(``tests/test_lanes.py``).
 
 Every flock of a chunk must have the same birds in the flock (the planners' case:
 one mask for a whole swarm); :func:`~vformation_env.fitness.fitness_unchecked`
