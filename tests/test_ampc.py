@@ -384,12 +384,23 @@ def test_random_five_bird_flock_reaches_a_v():
 
 
 @pytest.mark.slow
-def test_mpc_horizon_one_is_worse_than_ampc_on_birds_2_and_3():
-    spec = RemoveBirdsGame(removed=(2, 3), m=30)
-    seeds = range(6)
-    ampc = [play_match(spec, AMPCController(spec), seed=s) for s in seeds]
-    mpc = [play_match(spec, MPCController(spec, horizon=1), seed=s) for s in seeds]
-    best_ampc = np.array([min(r.J) for r in ampc])
-    best_mpc = np.array([min(r.J) for r in mpc])
-    assert sum(r.won for r in ampc) >= sum(r.won for r in mpc)
-    assert np.median(best_mpc) > 2.0 * np.median(best_ampc)
+def test_mpc_horizon_one_is_worse_than_ampc():
+    """Fixed h = 1 needs measurably more steps than AMPC to reach the V.
+
+    Measured on birds 4 and 3 removed (6 seeds each: AMPC 30 + 45 steps, MPC h = 1
+    56 + 68; both win every game). On the harder birds 2 + 3 neither moves: in 92-98% of
+    the stored Table 2 games AMPC's lowest J stays at 1.0 (the paper: 0.8% wins), and
+    MPC h = 1 is no different, so that case cannot show the gap.
+    """
+    steps = {"ampc": 0, "mpc": 0}
+    wins = {"ampc": 0, "mpc": 0}
+    for bird in (4, 3):
+        spec = RemoveBirdsGame(removed=(bird,), m=40)
+        for s in range(6):
+            players = {"ampc": AMPCController(spec), "mpc": MPCController(spec, horizon=1)}
+            for name, ctrl in players.items():
+                rec = play_match(spec, ctrl, seed=s)
+                wins[name] += rec.won
+                steps[name] += rec.steps
+    assert wins["ampc"] >= wins["mpc"]
+    assert steps["ampc"] <= 0.8 * steps["mpc"]
