@@ -142,3 +142,18 @@ def test_every_cone_angle(theta):
     out = np.empty((100, 4))
     _fitness_kernel(pos, vel, alive, c.w, c.d0, c.lam, c.theta, out)
     np.testing.assert_allclose(out, _scalar(pos, vel, alive, c), rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("n_alive", [0, 1, 2])
+def test_flocks_of_fewer_than_three_birds(n_alive):
+    rng = np.random.default_rng(6)
+    pos = rng.uniform(0, 4, (80, 7, 2))
+    vel = rng.uniform(0.25, 0.75, (80, 7, 2))
+    alive = np.zeros((80, 7), dtype=bool)
+    alive[:, 3 : 3 + n_alive] = True
+    np.testing.assert_allclose(
+        fitness_unchecked(pos, vel, alive),
+        _scalar(pos, vel, alive, FlockConfig()),
+        rtol=1e-12,
+        atol=1e-13,
+    )
