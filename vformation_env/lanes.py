@@ -13,10 +13,10 @@ That needs ``exp`` and ``atan`` as plain arithmetic (:func:`exp_neg`,
 :func:`atan_small`; :func:`cos_sin` serves the planners' polar decoding). ``erf`` is
 needed only where it has not saturated (``|z| < 6``), which is rare: the vector pass
 takes ``erf(z)`` as ``sign(z)`` and the few lanes that need it are corrected with
-libm's ``erf`` afterwards. The geometry (``ahead``, ``lat``) and every threshold test
-use the same operations as ``state_fitness``, so every discontinuous decision is the
-scalar kernel's, bit for bit; the values agree to a few units in the last place
-(``tests/test_lanes.py``).
+libm's ``erf`` afterwards. The geometry (``ahead``, ``lat``) and the view-cone tests
+use the same operations as ``state_fitness``, so the decisions that make ``J`` jump
+(in front or behind, blocking or not) are the scalar kernel's, bit for bit; the values
+agree to a few units in the last place (``tests/test_lanes.py``).
 
 Every flock of a chunk must have the same birds in the flock (the planners' case:
 one mask for a whole swarm); :func:`~vformation_env.fitness.fitness_unchecked`
