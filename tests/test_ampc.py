@@ -388,8 +388,8 @@ def test_mpc_horizon_one_is_worse_than_ampc():
     """Fixed h = 1 needs measurably more steps than AMPC to reach the V.
 
     Measured on birds 4 and 3 removed (6 seeds each: AMPC 30 + 45 steps, MPC h = 1
-    56 + 68; both win every game). On the harder birds 2 + 3 neither moves: in 92-98% of
-    the stored Table 2 games AMPC's lowest J stays at 1.0 (the paper: 0.8% wins), and
+    56 + 68; both win every game). On the harder birds 2 + 3 neither moves: in 94.5% of
+    the 200 stored Table 2 games AMPC's lowest J stays at 1.0 (the paper: 0.8% wins), and
     MPC h = 1 is no different, so that case cannot show the gap.
     """
     steps = {"ampc": 0, "mpc": 0}
