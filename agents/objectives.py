@@ -51,8 +51,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from vformation_env.collisions import CLOSER_TOL
+from vformation_env.collisions import pair_collides
 from vformation_env.config import FlockConfig
+from vformation_env.dynamics import bird_velocity
 from vformation_env.fitness import lane_fitness, lane_work
 from vformation_env.lanes import LANES, cos_sin
 
@@ -83,20 +84,6 @@ def _check_encoding(encoding: str) -> bool:
 
 
 # --------------------------------------------------------------------------- kernels
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _decode_pair(a, b, radius, polar):  # pragma: no cover - compiled
-    """One bird's planned vector ``(x, y)`` from its two decision variables."""
-    if polar:
-        if a == 0.0:  # a collapsed magnitude (common in polar swarms): skip the trig
-            return 0.0, 0.0
-        return a * math.cos(b), a * math.sin(b)
-    n2 = a * a + b * b
-    if n2 > radius * radius:
-        s = radius / math.sqrt(n2)
-        return a * s, b * s
-    return a, b
 
 
 @numba.njit(cache=True, nogil=True)
@@ -172,23 +159,7 @@ def _lane_step(acc, q, n, i, px, py, vx, vy, rho, v_max):  # pragma: no cover - 
     for k in range(n):
         ax = acc[0, q, k]
         ay = acc[1, q, k]
-        # vformation_env.dynamics.step_inplace, its branches as selects
-        vxi = vx[i, k]
-        vyi = vy[i, k]
-        na = math.sqrt(ax * ax + ay * ay)
-        bound = rho * math.sqrt(vxi * vxi + vyi * vyi)
-        clip = na > bound
-        s = bound / (na if clip else 1.0)
-        ax = ax * s if clip else ax
-        ay = ay * s if clip else ay
-        nvx = vxi + ax
-        nvy = vyi + ay
-        if v_max > 0.0:
-            sp = math.sqrt(nvx * nvx + nvy * nvy)
-            cap = sp > v_max
-            f = v_max / (sp if cap else 1.0)
-            nvx = nvx * f if cap else nvx
-            nvy = nvy * f if cap else nvy
+        nvx, nvy = bird_velocity(vx[i, k], vy[i, k], ax, ay, rho, v_max)
         vx[i, k] = nvx
         vy[i, k] = nvy
         px[i, k] += nvx
@@ -203,15 +174,7 @@ def _lane_collides(x0, y0, px, py, i, j, n, d_min, bad):  # pragma: no cover - c
         ry = y0[j, k] - y0[i, k]
         drx = (px[j, k] - x0[j, k]) - (px[i, k] - x0[i, k])
         dry = (py[j, k] - y0[j, k]) - (py[i, k] - y0[i, k])
-        dd = drx * drx + dry * dry
-        moving = dd > 0.0
-        s = min(max(-(rx * drx + ry * dry) / (dd if moving else 1.0), 0.0), 1.0)
-        s = s if moving else 0.0
-        cx = rx + s * drx
-        cy = ry + s * dry
-        closest = math.sqrt(cx * cx + cy * cy)
-        start = math.sqrt(rx * rx + ry * ry)
-        hit = (closest < d_min) & ((start >= d_min) | (closest < start - CLOSER_TOL))
+        hit = pair_collides(rx, ry, drx, dry, d_min)
         bad[k] = 1.0 if hit else bad[k]
 
 
@@ -286,7 +249,11 @@ def _attack_kernel(
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _lane_decode(xa, xb, n, radius, polar, disp, q):  # pragma: no cover - compiled
-    """Bird ``q``'s planned vector in every lane (as _decode_pair) and its squared norm."""
+    """Bird ``q``'s planned vector in every lane, and its squared norm.
+
+    Polar ``(magnitude a, angle b)`` gives ``a (cos b, sin b)``; Cartesian ``(a, b)``
+    is scaled back onto the disc of ``radius`` when it lies outside it.
+    """
     for k in range(n):
         a = xa[k]
         b = xb[k]

@@ -24,7 +24,13 @@ from vformation_env.fitness import as_flock_arrays
 #: rounding alone (two birds moving in parallel) must not make a plan infeasible.
 CLOSER_TOL = 1e-9
 
-__all__ = ["closest_approach", "collision_pairs", "count_collisions", "state_collides"]
+__all__ = [
+    "closest_approach",
+    "collision_pairs",
+    "count_collisions",
+    "pair_collides",
+    "state_collides",
+]
 
 
 def closest_approach(pos: ArrayLike, next_pos: ArrayLike) -> NDArray[np.float64]:
@@ -89,6 +95,26 @@ def count_collisions(
     return np.sum(np.triu(collision_pairs(pos, next_pos, alive, d_min)), axis=(-2, -1))
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def pair_collides(rx, ry, drx, dry, d_min):
+    """Compiled: whether two birds collide during one step (the rule of
+    :func:`collision_pairs`).
+
+    ``(rx, ry)`` is the second bird's position relative to the first at the start of the
+    step, ``(drx, dry)`` the change of that offset over the step. Written with selects,
+    no branches, so that a loop of it over many flocks vectorises.
+    """
+    dd = drx * drx + dry * dry
+    moving = dd > 0.0
+    s = min(max(-(rx * drx + ry * dry) / (dd if moving else 1.0), 0.0), 1.0)
+    s = s if moving else 0.0
+    cx = rx + s * drx
+    cy = ry + s * dry
+    closest = math.sqrt(cx * cx + cy * cy)
+    start = math.sqrt(rx * rx + ry * ry)
+    return (closest < d_min) & ((start >= d_min) | (closest < start - CLOSER_TOL))
+
+
 @numba.njit(cache=True, nogil=True)
 def state_collides(pos, next_pos, alive, d_min):
     """Compiled: whether any pair of one flock collides (no validation).
@@ -107,15 +133,6 @@ def state_collides(pos, next_pos, alive, d_min):
             ry = pos[j, 1] - pos[i, 1]
             drx = (next_pos[j, 0] - pos[j, 0]) - (next_pos[i, 0] - pos[i, 0])
             dry = (next_pos[j, 1] - pos[j, 1]) - (next_pos[i, 1] - pos[i, 1])
-            dd = drx * drx + dry * dry
-            s = 0.0
-            if dd > 0.0:
-                s = min(max(-(rx * drx + ry * dry) / dd, 0.0), 1.0)
-            cx = rx + s * drx
-            cy = ry + s * dry
-            closest = math.sqrt(cx * cx + cy * cy)
-            if closest < d_min:
-                start = math.sqrt(rx * rx + ry * ry)
-                if start >= d_min or closest < start - CLOSER_TOL:
-                    return True
+            if pair_collides(rx, ry, drx, dry, d_min):
+                return True
     return False

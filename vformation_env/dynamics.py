@@ -103,6 +103,29 @@ def step(
     return pos_next, vel_next
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def bird_velocity(vx, vy, ax, ay, rho, v_max):
+    """Compiled: one bird's next velocity ``(vx', vy')`` under acceleration ``(ax, ay)``.
+
+    The acceleration is scaled back onto ``rho * ||v||``, then the speed onto ``v_max``
+    (``v_max <= 0``: no cap). Written with selects, no branches, so that a loop of it
+    over many flocks vectorises.
+    """
+    na = math.sqrt(ax * ax + ay * ay)
+    bound = rho * math.sqrt(vx * vx + vy * vy)
+    clip = na > bound
+    s = bound / (na if clip else 1.0)
+    nvx = vx + (ax * s if clip else ax)
+    nvy = vy + (ay * s if clip else ay)
+    if v_max > 0.0:
+        sp = math.sqrt(nvx * nvx + nvy * nvy)
+        cap = sp > v_max
+        f = v_max / (sp if cap else 1.0)
+        nvx = nvx * f if cap else nvx
+        nvy = nvy * f if cap else nvy
+    return nvx, nvy
+
+
 @numba.njit(cache=True, nogil=True)
 def step_inplace(pos, vel, acc, rho, v_max):
     """Compiled transition with ``d = 0`` for one flock, in place (no validation).
@@ -111,21 +134,7 @@ def step_inplace(pos, vel, acc, rho, v_max):
     ``rho * ||v||`` first; ``v_max <= 0`` means no speed cap.
     """
     for i in range(pos.shape[0]):
-        ax = acc[i, 0]
-        ay = acc[i, 1]
-        na = math.sqrt(ax * ax + ay * ay)
-        bound = rho * math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
-        if na > bound:
-            s = bound / na
-            ax *= s
-            ay *= s
-        vx = vel[i, 0] + ax
-        vy = vel[i, 1] + ay
-        if v_max > 0.0:
-            sp = math.sqrt(vx * vx + vy * vy)
-            if sp > v_max:
-                vx *= v_max / sp
-                vy *= v_max / sp
+        vx, vy = bird_velocity(vel[i, 0], vel[i, 1], acc[i, 0], acc[i, 1], rho, v_max)
         vel[i, 0] = vx
         vel[i, 1] = vy
         pos[i, 0] += vx

@@ -189,42 +189,36 @@ def state_fitness(pos, vel, alive, w, d0, lam, theta, scratch):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
+def _states_fitness(pos, vel, alive, k0, k1, w, d0, lam, theta, scratch, out):
+    """``out[k] = state_fitness(...)`` for the flocks ``k0 <= k < k1``, one by one."""
+    for k in range(k0, k1):
+        j_val, vm, cv, ub = state_fitness(pos[k], vel[k], alive[k], w, d0, lam, theta, scratch)
+        out[k, 0] = j_val
+        out[k, 1] = vm
+        out[k, 2] = cv
+        out[k, 3] = ub
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _fitness_kernel(pos, vel, alive, w, d0, lam, theta, out):
     n_states, n_birds = pos.shape[0], pos.shape[1]
     scratch = np.empty((3, n_birds))
-    if n_states < 2:  # no lanes to fill: skip their work arrays
-        for k in range(n_states):
-            j_val, vm, cv, ub = state_fitness(pos[k], vel[k], alive[k], w, d0, lam, theta, scratch)
-            out[k, 0] = j_val
-            out[k, 1] = vm
-            out[k, 2] = cv
-            out[k, 3] = ub
+    if n_states < 2 or theta > lanes.THETA_LIMIT:  # no lanes to fill, or a wide cone
+        _states_fitness(pos, vel, alive, 0, n_states, w, d0, lam, theta, scratch, out)
         return
-    lane_ok = theta <= lanes.THETA_LIMIT
-    px = np.empty((n_birds, lanes.LANES))
-    py = np.empty((n_birds, lanes.LANES))
-    vx = np.empty((n_birds, lanes.LANES))
-    vy = np.empty((n_birds, lanes.LANES))
-    lane_scratch = np.empty((3, n_birds, lanes.LANES))
-    lane_acc = np.empty((7, lanes.LANES))
+    lane_scratch, lane_acc = lane_work(n_birds)[:2]
+    lane = np.empty((4, n_birds, lanes.LANES))  # px, py, vx, vy
     lane_out = np.empty((4, lanes.LANES))
     members = np.empty(n_birds, dtype=np.int64)
     for c0 in range(0, n_states, lanes.LANES):
         n = min(lanes.LANES, n_states - c0)
-        same_mask = lane_ok and n > 1
+        same_mask = n > 1
         for k in range(c0 + 1, c0 + n):
             for i in range(n_birds):
                 if alive[k, i] != alive[c0, i]:
                     same_mask = False
-        if not same_mask:  # one state, a mixed mask or a wide cone: state by state
-            for k in range(c0, c0 + n):
-                j_val, vm, cv, ub = state_fitness(
-                    pos[k], vel[k], alive[k], w, d0, lam, theta, scratch
-                )
-                out[k, 0] = j_val
-                out[k, 1] = vm
-                out[k, 2] = cv
-                out[k, 3] = ub
+        if not same_mask:  # one flock or mixed masks: flock by flock
+            _states_fitness(pos, vel, alive, c0, c0 + n, w, d0, lam, theta, scratch, out)
             continue
         n_alive = 0
         for i in range(n_birds):
@@ -233,25 +227,14 @@ def _fitness_kernel(pos, vel, alive, w, d0, lam, theta, out):
                 n_alive += 1
         for i in range(n_birds):
             for k in range(n):
-                px[i, k] = pos[c0 + k, i, 0]
-                py[i, k] = pos[c0 + k, i, 1]
-                vx[i, k] = vel[c0 + k, i, 0]
-                vy[i, k] = vel[c0 + k, i, 1]
+                lane[0, i, k] = pos[c0 + k, i, 0]
+                lane[1, i, k] = pos[c0 + k, i, 1]
+                lane[2, i, k] = vel[c0 + k, i, 0]
+                lane[3, i, k] = vel[c0 + k, i, 1]
         lanes.chunk_fitness(
-            px,
-            py,
-            vx,
-            vy,
-            n,
-            members[:n_alive],
-            w,
-            d0,
-            lam,
-            theta,
-            lane_scratch,
-            lane_acc,
-            lane_out,
-        )
+            lane[0], lane[1], lane[2], lane[3], n, members[:n_alive], w, d0, lam, theta,
+            lane_scratch, lane_acc, lane_out,
+        )  # fmt: skip
         for k in range(n):
             for c in range(4):
                 out[c0 + k, c] = lane_out[c, k]
