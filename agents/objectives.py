@@ -51,6 +51,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.pcg64 import restore_state, state_words
+from agents.pso import CONTINUE, swarm_move, swarm_result, swarm_start, swarm_tell
 from vformation_env.collisions import pair_collides
 from vformation_env.config import FlockConfig
 from vformation_env.dynamics import bird_velocity
@@ -112,8 +114,6 @@ def _control_kernel(
     n_fly = idx.shape[0]
     members, lane, terms, work = _lane_arrays(n_birds, alive)
     px, py, vx, vy = lane[0], lane[1], lane[2], lane[3]
-    x0 = np.empty((n_birds, LANES))
-    y0 = np.empty((n_birds, LANES))
     xt = np.empty((n_vars, LANES))
     acc = np.empty((3, n_fly, LANES))  # decoded accelerations (x, y, squared norm)
     best = np.empty(LANES)
@@ -129,8 +129,6 @@ def _control_kernel(
                 py[i, k] = pos[i, 1]
                 vx[i, k] = vel[i, 0]
                 vy[i, k] = vel[i, 1]
-                x0[i, k] = pos[i, 0]
-                y0[i, k] = pos[i, 1]
         for k in range(n):
             best[k] = math.inf
             bad[k] = 0.0
@@ -143,7 +141,7 @@ def _control_kernel(
             if tau == 0:
                 for a in range(members.shape[0]):
                     for b in range(a + 1, members.shape[0]):
-                        _lane_collides(x0, y0, px, py, members[a], members[b], n, d_min, bad)
+                        _lane_collides(pos, px, py, members[a], members[b], n, d_min, bad)
             lane_fitness(px, py, vx, vy, n, members, alive, w, d0, lam, theta, work, terms)
             for k in range(n):
                 j_val = terms[0, k]
@@ -167,13 +165,14 @@ def _lane_step(acc, q, n, i, px, py, vx, vy, rho, v_max):  # pragma: no cover - 
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _lane_collides(x0, y0, px, py, i, j, n, d_min, bad):  # pragma: no cover - compiled
-    """vformation_env.collisions.state_collides for the pair ``(i, j)`` in every lane."""
+def _lane_collides(pos, px, py, i, j, n, d_min, bad):  # pragma: no cover - compiled
+    """vformation_env.collisions.state_collides for the pair ``(i, j)`` in every lane,
+    from the state ``pos`` ``(B, 2)`` that every lane starts from."""
+    rx = pos[j, 0] - pos[i, 0]  # the same in every lane: what depends on it is hoisted
+    ry = pos[j, 1] - pos[i, 1]
     for k in range(n):
-        rx = x0[j, k] - x0[i, k]
-        ry = y0[j, k] - y0[i, k]
-        drx = (px[j, k] - x0[j, k]) - (px[i, k] - x0[i, k])
-        dry = (py[j, k] - y0[j, k]) - (py[i, k] - y0[i, k])
+        drx = (px[j, k] - pos[j, 0]) - (px[i, k] - pos[i, 0])
+        dry = (py[j, k] - pos[j, 1]) - (py[i, k] - pos[i, 1])
         hit = pair_collides(rx, ry, drx, dry, d_min)
         bad[k] = 1.0 if hit else bad[k]
 
@@ -270,6 +269,38 @@ def _lane_decode(xa, xb, n, radius, polar, disp, q):  # pragma: no cover - compi
         disp[0, q, k] = ex
         disp[1, q, k] = ey
         disp[2, q, k] = ex * ex + ey * ey
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _plan_values(
+    X, attack, pos, vel, alive, idx, radius, horizon, polar, n_displaced, w, d0, lam, theta,
+    rho, v_max, d_min, out,
+):  # fmt: skip  # pragma: no cover - compiled
+    """The objective of either problem: one argument list for both kernels."""
+    if attack:
+        _attack_kernel(
+            X, pos, vel, alive, idx, radius[0], horizon, polar, n_displaced, w, d0, lam,
+            theta, out,
+        )  # fmt: skip
+    else:
+        _control_kernel(
+            X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max,
+            d_min, out,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _plan_swarm(gen, words, lb, ub, opt, init, problem):  # pragma: no cover - compiled
+    """One PSO swarm (agents.pso's steps) on a planning objective, in one compiled call."""
+    state = swarm_start(gen, words, lb, ub, init, opt)
+    x, f = state[0], state[4]
+    _plan_values(x, *problem, f)
+    flag = swarm_tell(state, opt)
+    while flag == CONTINUE:
+        swarm_move(gen, words, state, lb, ub, opt)
+        _plan_values(x, *problem, f)
+        flag = swarm_tell(state, opt)
+    return state, flag
 
 
 # --------------------------------------------------------------------------- problems
@@ -414,6 +445,37 @@ class _PlanProblem:
             raise ValueError(f"X must have shape (p, {self.nvars}), got {np.shape(X)}")
         return Xc
 
+    def _kernel_args(self) -> tuple:
+        """The problem as :func:`_plan_values` reads it (after ``X``, before ``out``)."""
+        c = self.config
+        attack = isinstance(self, AttackProblem)
+        return (
+            attack, self.pos, self.vel, self.alive, self.idx, self.radius, self.horizon,
+            self._polar, self.n_displaced if attack else 0, c.w, c.d0, c.lam, c.theta, c.rho,
+            0.0 if c.v_max is None else c.v_max, c.d_min,
+        )  # fmt: skip
+
+    def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        Xc = self._batch(X)
+        out = np.empty(Xc.shape[0])
+        _plan_values(Xc, *self._kernel_args(), out)
+        return out
+
+    def compiled_swarm(
+        self,
+        gen: np.random.Generator,
+        lb: NDArray[np.float64],
+        ub: NDArray[np.float64],
+        opt: NDArray[np.float64],
+        init: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], float, int, int, int]:
+        """One PSO swarm on this objective in compiled code (the protocol of
+        :func:`agents.pso.particleswarm`): the same result as the loop calling ``self``."""
+        words = state_words(gen)
+        state, flag = _plan_swarm(gen, words, lb, ub, opt, init, self._kernel_args())
+        restore_state(gen, words)
+        return (*swarm_result(state), int(flag))
+
     def encode(self, vectors: NDArray[np.float64]) -> NDArray[np.float64]:
         """Decision vector of planned vectors ``(h, B, 2)`` (accelerations or displacements,
         clipped onto the box's disc)."""
@@ -453,17 +515,6 @@ class ControlProblem(_PlanProblem):
         self._init_common()
         radius = self.config.rho * np.linalg.norm(self.vel[self.idx], axis=1)
         object.__setattr__(self, "radius", radius)
-
-    def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        Xc = self._batch(X)
-        out = np.empty(Xc.shape[0])
-        c = self.config
-        _control_kernel(
-            Xc, self.pos, self.vel, self.alive, self.idx, self.radius, self.horizon,
-            self._polar, c.w, c.d0, c.lam, c.theta, c.rho,
-            0.0 if c.v_max is None else c.v_max, c.d_min, out,
-        )  # fmt: skip
-        return out
 
     def accelerations(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Planned accelerations of one plan, ``(h, B, 2)`` (zeros for removed birds)."""
@@ -518,16 +569,6 @@ class AttackProblem(_PlanProblem):
         set_(self, "n_displaced", int(self.n_displaced))
         set_(self, "max_displacement", m)
         set_(self, "radius", np.full(self.idx.size, m))
-
-    def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        Xc = self._batch(X)
-        out = np.empty(Xc.shape[0])
-        c = self.config
-        _attack_kernel(
-            Xc, self.pos, self.vel, self.alive, self.idx, self.max_displacement, self.horizon,
-            self._polar, self.n_displaced, c.w, c.d0, c.lam, c.theta, out,
-        )  # fmt: skip
-        return out
 
     def displacements(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Planned displacements of one plan after the budget projection, ``(h, B, 2)``.

@@ -70,6 +70,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from agents.pcg64 import fill_uniform
+
 __all__ = ["PSOOptions", "PSOResult", "particleswarm"]
 
 Objective = Callable[[np.ndarray], np.ndarray]
@@ -305,16 +307,11 @@ def _swarm_step(
                 + y2 * u2[i, j] * (pbest_x[gi, j] - xi)
             )
             xn = xi + vel
-            if xn < lb[j]:
-                xn = lb[j]
-                if zero_vel:
-                    vel = 0.0
-            elif xn > ub[j]:
-                xn = ub[j]
-                if zero_vel:
-                    vel = 0.0
-            x[i, j] = xn
-            v[i, j] = vel
+            below = xn < lb[j]
+            above = xn > ub[j]
+            # selects, not branches, so that the loop vectorises
+            x[i, j] = lb[j] if below else (ub[j] if above else xn)
+            v[i, j] = 0.0 if (below | above) & zero_vel else vel
 
 
 @numba.njit(cache=True)
@@ -332,7 +329,196 @@ def _update_bests(x, f, pbest_x, pbest_f):  # pragma: no cover - compiled
     return i_min
 
 
-# --------------------------------------------------------------------------- helpers
+# --------------------------------------------------------------------------- swarm state
+#
+# One swarm's state is the tuple ``(x, v, pbest_x, pbest_f, f, history, st, u)``: positions
+# and velocities ``(p, nvars)``, personal bests ``(p, nvars)`` and ``(p,)``, the buffer
+# the objective writes its values into ``(p,)``, the best values of the last
+# ``stall window + 1`` iterations (a ring) and the scalars
+# ``st = [k, best, i_best, stall, n_nb, w]`` and the buffer of one move's uniforms.
+# A swarm runs as ``swarm_start``, one evaluation of ``x`` into ``f``, ``swarm_tell``,
+# then ``swarm_move``, evaluation, ``swarm_tell`` until ``swarm_tell`` returns a
+# flag other than CONTINUE. The generic loop (``_run_swarm``) evaluates a Python
+# callable; an objective with a ``compiled_swarm`` method runs the same steps with its
+# compiled objective inside one compiled call.
+
+#: ``swarm_tell``'s "keep going" flag (every other value is a MATLAB exit flag)
+CONTINUE = 2
+
+# the fields of the option vector built by swarm_options
+_MAX_ITER, _WINDOW, _FUNC_TOL, _LIMIT, _W_LO, _W_HI, _Y1, _Y2 = range(8)
+_MIN_NB, _ADAPT_ON_STALL, _ZERO_VEL, _VEL_SCALE, _N_PART = range(8, 13)
+# the fields of st
+_K, _BEST, _I_BEST, _STALL, _N_NB, _W = range(6)
+
+
+def swarm_options(options: PSOOptions, nvars: int) -> np.ndarray:
+    """The options of one swarm over ``nvars`` variables as the compiled steps read them.
+
+    Returns
+    -------
+    ndarray, shape (13,)
+        ``max_iter, stall window (0: none), func_tol, objective_limit, inertia low,
+        inertia high, self weight, social weight, min_nb, adapt_inertia_on_stall,
+        zero_velocity_at_bounds, initial_velocity_scale, p``.
+    """
+    p = options.swarm_size(nvars)
+    low, high = options.inertia_range
+    return np.array(
+        [
+            options.iteration_limit(nvars),
+            0 if options.stall_iters is None else options.stall_iters,
+            options.func_tol,
+            options.objective_limit,
+            low,
+            high,
+            options.self_weight,
+            options.social_weight,
+            min(p - 1, max(2, math.floor(options.min_neighbors_fraction * p))),
+            options.adapt_inertia_on_stall,
+            options.zero_velocity_at_bounds,
+            options.initial_velocity_scale,
+            p,
+        ],
+        dtype=np.float64,
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_uniforms(gen, words, out):  # pragma: no cover - compiled
+    """Fill the 1-D ``out`` with the next uniforms in [0, 1) of ``gen`` (the numbers of
+    ``gen.random(out.size)``), by the fast PCG64 fill when ``words`` holds the
+    generator's state (:mod:`agents.pcg64`)."""
+    if words.shape[0] == 0:
+        for i in range(out.shape[0]):
+            out[i] = gen.random()
+    else:
+        fill_uniform(words, out)
+
+
+@numba.njit(cache=True, nogil=True)
+def swarm_start(gen, words, lb, ub, init, opt):  # pragma: no cover - compiled
+    """Draw the initial swarm (step 1); ``init`` ``(k, nvars)`` replaces the first rows.
+
+    Draws, in this order, positions ``lb + (ub - lb) * U`` and velocities
+    ``uniform(-r, r)`` with ``r = scale * (ub - lb)``, the same numbers as NumPy's
+    ``gen.random`` and ``gen.uniform`` would give. ``words``: see :func:`_fill_uniforms`.
+    """
+    p = int(opt[_N_PART])
+    nvars = lb.shape[0]
+    u = np.empty(p * (2 * nvars + 1))  # reused by every move
+    _fill_uniforms(gen, words, u[: 2 * p * nvars])
+    span = ub - lb
+    x = lb + span * u[: p * nvars].reshape((p, nvars))
+    r = opt[_VEL_SCALE] * span
+    width = r - (-r)
+    v = -r + width * u[p * nvars : 2 * p * nvars].reshape((p, nvars))
+    for i in range(init.shape[0]):
+        x[i] = init[i]
+    hist = np.empty(int(opt[_WINDOW]) + 1)  # a ring: the last window + 1 bests
+    st = np.zeros(6)
+    return x, v, x.copy(), np.empty(p), np.empty(p), hist, st, u
+
+
+@numba.njit(cache=True, nogil=True)
+def _adapt_kernel(improved, stall, n_nb, w, min_nb, p, on_stall, low, high):  # pragma: no cover
+    """SPEC section 4 step 4: new ``(stall counter, neighbourhood size, inertia)``."""
+    if improved:
+        stall = max(0, stall - 1)
+        n_nb = min_nb
+    else:
+        stall += 1
+        n_nb = min(p - 1, n_nb + min_nb)
+    if improved or on_stall:
+        if stall < 2:
+            w = 2.0 * w
+        elif stall > 5:
+            w = w / 2.0
+    return stall, n_nb, min(high, max(low, w))
+
+
+@numba.njit(cache=True, nogil=True)
+def _stop_flag(st, hist, opt):  # pragma: no cover - compiled
+    """Step 5: the exit flag after iteration ``k``, or CONTINUE."""
+    k = int(st[_K])
+    best = st[_BEST]
+    window = int(opt[_WINDOW])
+    if k >= opt[_MAX_ITER]:
+        return 0
+    if best <= opt[_LIMIT]:
+        return -3
+    if window > 0 and k >= window:
+        old = hist[(k - window) % hist.shape[0]]
+        change = 0.0 if old == best else (old - best) / max(1.0, abs(best))
+        if change < opt[_FUNC_TOL]:
+            return 1
+    return CONTINUE
+
+
+@numba.njit(cache=True, nogil=True)
+def swarm_tell(state, opt):  # pragma: no cover - compiled
+    """Take the values ``f`` of the positions ``x`` (NaN counts as ``+inf``).
+
+    After the initial swarm (``k = 0``) they are the personal bests; after a move they
+    improve them on strict decrease and the neighbourhood and inertia adapt (step 4).
+    Returns the exit flag, or CONTINUE.
+    """
+    x, v, pbest_x, pbest_f, f, hist, st, u = state
+    p = f.shape[0]
+    for i in range(p):
+        if math.isnan(f[i]):
+            f[i] = math.inf
+    k = int(st[_K])
+    if k == 0:
+        i_best = 0
+        for i in range(p):
+            pbest_f[i] = f[i]
+            if f[i] < f[i_best]:
+                i_best = i
+        st[_I_BEST] = i_best
+        st[_BEST] = f[i_best]
+        st[_STALL] = 0.0
+        st[_N_NB] = opt[_MIN_NB]
+        st[_W] = opt[_W_HI] if opt[_W_HI] > 0.0 else opt[_W_LO]
+    else:
+        i_min = _update_bests(x, f, pbest_x, pbest_f)
+        improved = pbest_f[i_min] < st[_BEST]
+        if improved:
+            st[_I_BEST] = i_min
+            st[_BEST] = pbest_f[i_min]
+        stall, n_nb, w = _adapt_kernel(
+            improved, int(st[_STALL]), int(st[_N_NB]), st[_W], int(opt[_MIN_NB]), p,
+            opt[_ADAPT_ON_STALL] > 0.0, opt[_W_LO], opt[_W_HI],
+        )  # fmt: skip
+        st[_STALL] = stall
+        st[_N_NB] = n_nb
+        st[_W] = w
+    hist[k % hist.shape[0]] = st[_BEST]
+    return _stop_flag(st, hist, opt)
+
+
+@numba.njit(cache=True, nogil=True)
+def swarm_move(gen, words, state, lb, ub, opt):  # pragma: no cover - compiled
+    """Step 3: draw ``u1``, ``u2`` ``(p, nvars)`` and the neighbour uniforms ``(p,)``, in
+    that order, and move every particle once. ``words``: see :func:`_fill_uniforms`."""
+    x, v, pbest_x, pbest_f, f, hist, st, u = state
+    p, nvars = x.shape
+    _fill_uniforms(gen, words, u)
+    u1 = u[: p * nvars].reshape((p, nvars))
+    u2 = u[p * nvars : 2 * p * nvars].reshape((p, nvars))
+    u_nb = u[2 * p * nvars :]
+    _swarm_step(
+        x, v, pbest_x, pbest_f, lb, ub, st[_W], opt[_Y1], opt[_Y2], int(st[_N_NB]),
+        u1, u2, u_nb, opt[_ZERO_VEL] > 0.0,
+    )  # fmt: skip
+    st[_K] += 1.0
+
+
+def swarm_result(state) -> tuple[np.ndarray, float, int, int, int]:
+    """``(x_best, f_best, n_iter, n_evals)`` of a finished swarm (exit flag not included)."""
+    pbest_x, st = state[2], state[6]
+    k = int(st[_K])
+    return pbest_x[int(st[_I_BEST])].copy(), float(st[_BEST]), k, pbest_x.shape[0] * (k + 1)
 
 
 def _adapt(
@@ -344,20 +530,12 @@ def _adapt(
     p: int,
     options: PSOOptions,
 ) -> tuple[int, int, float]:
-    """SPEC section 4 step 4: new ``(stall counter, neighbourhood size, inertia)``."""
-    if improved:
-        stall = max(0, stall - 1)
-        n_nb = min_nb
-    else:
-        stall += 1
-        n_nb = min(p - 1, n_nb + min_nb)
-    if improved or options.adapt_inertia_on_stall:
-        if stall < 2:
-            w = 2.0 * w
-        elif stall > 5:
-            w = w / 2.0
+    """SPEC section 4 step 4 with the options of a :class:`PSOOptions`."""
     low, high = options.inertia_range
-    return stall, n_nb, min(high, max(low, w))
+    stall, n_nb, w = _adapt_kernel(
+        improved, stall, n_nb, w, min_nb, p, options.adapt_inertia_on_stall, low, high
+    )
+    return int(stall), int(n_nb), float(w)
 
 
 def _evaluate(objective: Objective, x: np.ndarray) -> np.ndarray:
@@ -418,61 +596,21 @@ def _run_swarm(
     lb: np.ndarray,
     ub: np.ndarray,
     gen: np.random.Generator,
-    options: PSOOptions,
-    init: np.ndarray | None,
+    opt: np.ndarray,
+    init: np.ndarray,
 ) -> tuple[np.ndarray, float, int, int, int]:
-    """One swarm; returns ``(x_best, f_best, n_iter, n_evals, exitflag)``."""
-    nvars = lb.size
-    p = options.swarm_size(nvars)
-    max_iter = options.iteration_limit(nvars)
-    window = options.stall_iters
-    span = ub - lb
-
-    x = lb + span * gen.random((p, nvars))
-    r = options.initial_velocity_scale * span
-    v = gen.uniform(-r, r, size=(p, nvars))
-    if init is not None:
-        x[: init.shape[0]] = init
-    f = _evaluate(objective, x)
-    pbest_x = x.copy()
-    pbest_f = f.copy()
-    i_best = int(np.argmin(pbest_f))
-    best = float(pbest_f[i_best])
-    history = [best]
-
-    min_nb = min(p - 1, max(2, math.floor(options.min_neighbors_fraction * p)))
-    n_nb = min_nb
-    w = options.inertia_range[1] if options.inertia_range[1] > 0 else options.inertia_range[0]
-    stall = 0
-    y1, y2 = options.self_weight, options.social_weight
-    zero_vel = options.zero_velocity_at_bounds
-    k = 0
-    while True:
-        if k >= max_iter:
-            exitflag = 0
-            break
-        if best <= options.objective_limit:
-            exitflag = -3
-            break
-        if window is not None and k >= window:
-            old = history[k - window]
-            change = 0.0 if old == best else (old - best) / max(1.0, abs(best))
-            if change < options.func_tol:
-                exitflag = 1
-                break
-        k += 1
-        u1 = gen.random((p, nvars))
-        u2 = gen.random((p, nvars))
-        u_nb = gen.random(p)
-        _swarm_step(x, v, pbest_x, pbest_f, lb, ub, w, y1, y2, n_nb, u1, u2, u_nb, zero_vel)
-        f = _evaluate(objective, x)
-        i_min = _update_bests(x, f, pbest_x, pbest_f)
-        improved = bool(pbest_f[i_min] < best)
-        if improved:
-            i_best, best = i_min, float(pbest_f[i_min])
-        stall, n_nb, w = _adapt(improved, stall, n_nb, w, min_nb, p, options)
-        history.append(best)
-    return pbest_x[i_best].copy(), best, k, p * (k + 1), exitflag
+    """One swarm on a Python objective; returns ``(x_best, f_best, n_iter, n_evals,
+    exitflag)``."""
+    words = np.empty(0, dtype=np.uint64)  # the objective may draw from gen itself
+    state = swarm_start(gen, words, lb, ub, init, opt)
+    x, f = state[0], state[4]
+    f[:] = _evaluate(objective, x)
+    flag = swarm_tell(state, opt)
+    while flag == CONTINUE:
+        swarm_move(gen, words, state, lb, ub, opt)
+        f[:] = _evaluate(objective, x)
+        flag = swarm_tell(state, opt)
+    return (*swarm_result(state), int(flag))
 
 
 # --------------------------------------------------------------------------- public
@@ -495,7 +633,13 @@ def particleswarm(
     objective : callable
         ``objective(X) -> f``: ``X`` float64 of shape (p, nvars), one particle per row
         (a fresh array the objective may keep), ``f`` of shape (p,); ``+inf`` is
-        allowed, NaN is treated as ``+inf``.
+        allowed, NaN is treated as ``+inf``. An objective may also have a method
+        ``compiled_swarm(gen, lb, ub, opt, init)`` that runs one whole swarm in compiled
+        code (``swarm_start``, then its own evaluations between ``swarm_tell`` and
+        ``swarm_move``, options from :func:`swarm_options`, ``init`` of shape
+        ``(k, nvars)``) and returns ``(x_best, f_best, n_iter, n_evals, exitflag)``; it
+        is used instead of the loop that calls ``objective(X)``, and must give the same
+        result (the planning problems of :mod:`agents.objectives` have one).
     lb, ub : array_like, shape (nvars,)
         Finite bounds with ``lb <= ub`` (``lb == ub`` fixes a variable).
     rng : numpy.random.Generator or int
@@ -541,11 +685,18 @@ def particleswarm(
     gen = _as_generator(rng)
     p = options.swarm_size(lo.size)
     init = _as_initial_swarm(initial_swarm, lo, hi, p)
+    if init is None:
+        init = np.empty((0, lo.size))
+    opt = swarm_options(options, lo.size)
+    compiled = getattr(objective, "compiled_swarm", None)
 
     best = None
     n_evals = 0
     for _ in range(options.n_swarms):
-        run = _run_swarm(objective, lo, hi, gen, options, init)
+        if compiled is not None:
+            run = compiled(gen, lo, hi, opt, init)
+        else:
+            run = _run_swarm(objective, lo, hi, gen, opt, init)
         n_evals += run[3]
         if best is None or run[1] < best[1]:
             best = run

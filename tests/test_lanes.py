@@ -18,13 +18,16 @@ from vformation_env.fitness import _fitness_kernel, fitness_unchecked, state_fit
 
 @numba.njit
 def _elementwise(which, x):
-    """``exp_neg`` (which = 0), ``atan_small`` (1) or ``cos_sin`` (2) of every element."""
+    """``exp_neg`` (which = 0), ``atan_small`` (1), ``cos_sin`` (2) or ``erf_small`` (3)
+    of every element."""
     out = np.empty((2, x.shape[0]))
     for k in range(x.shape[0]):
         if which == 0:
             out[0, k] = lanes.exp_neg(x[k])
         elif which == 1:
             out[0, k] = lanes.atan_small(x[k])
+        elif which == 3:
+            out[0, k] = lanes.erf_small(x[k])
         else:
             out[0, k], out[1, k] = lanes.cos_sin(x[k])
     return out
@@ -51,6 +54,17 @@ def test_cos_sin_match_libm_on_the_angles_used():
     cos_b, sin_b = _elementwise(2, b)
     assert np.abs(cos_b - np.cos(b)).max() < 2.5e-16
     assert np.abs(sin_b - np.sin(b)).max() < 2.5e-16
+
+
+def test_erf_small_matches_libm_where_erf_has_not_saturated():
+    edges = [0.0, -0.0, 1e-300, 1.0, -1.0, 2.5, -2.5, 6.0, -6.0]
+    z = np.concatenate([np.linspace(-6.0, 6.0, 400_001), np.nextafter(edges, 7.0), edges])
+    err = np.abs(_elementwise(3, z)[0] - np.array([math.erf(x) for x in z]))
+    assert err.max() < 2.5e-16
+    assert _elementwise(3, np.array([0.0]))[0, 0] == 0.0
+    # beyond the range it serves it stays finite (those lanes are multiplied by 0)
+    far = _elementwise(3, np.array([7.0, -50.0, 1e300, -1e300]))[0]
+    assert np.all(np.isfinite(far))
 
 
 def _scalar(pos, vel, alive, c):

@@ -411,3 +411,55 @@ def test_nan_objective_counts_as_inf():
     res = particleswarm(f, -np.ones(2), np.ones(2), 0, PSOOptions(max_iter=20))
     assert np.isfinite(res.fval) and res.x[0] <= 0
     assert isinstance(res, PSOResult)
+
+
+# ----------------------------------------------------------------- compiled swarms
+
+
+def _planning_problems():
+    from agents.objectives import AttackProblem, ControlProblem
+    from vformation_env.config import FlockConfig
+
+    rng = np.random.default_rng(11)
+    config = FlockConfig()
+    pos = rng.normal(size=(7, 2)) * 2.5
+    vel = np.tile([0.6, 0.1], (7, 1)) + rng.normal(size=(7, 2)) * 0.1
+    alive = np.ones(7, dtype=bool)
+    alive[2] = False
+    return [
+        ControlProblem(pos, vel, alive, 2, "polar", config),
+        ControlProblem(pos, vel, alive, 1, "cartesian", config),
+        AttackProblem(pos, vel, alive, 2, "cartesian", 1, 0.75, config),
+        AttackProblem(pos, vel, alive, 1, "polar", 2, 0.5, config),
+    ]
+
+
+COMPILED_CASES = [
+    PSOOptions(n_particles=40, max_iter=80, adapt_inertia_on_stall=True),
+    PSOOptions(n_particles=25, n_swarms=3, stall_iters=5, func_tol=1e-3),
+    PSOOptions(n_particles=30, stall_iters=None, max_iter=15, zero_velocity_at_bounds=False),
+    PSOOptions(n_particles=12, initial_velocity_scale=0.2, objective_limit=-math.inf),
+    PSOOptions(n_particles=10, max_iter=0),
+    PSOOptions(n_particles=20, objective_limit=0.5, n_swarms=2),
+]
+
+
+@pytest.mark.parametrize("options", COMPILED_CASES)
+@pytest.mark.parametrize("bitgen", [np.random.PCG64, np.random.MT19937])
+def test_compiled_swarm_matches_the_generic_loop(options, bitgen):
+    for k, problem in enumerate(_planning_problems()):
+        lb, ub = problem.bounds()
+        init = np.zeros((1, lb.size)) if k % 2 else None
+        gen_c = np.random.Generator(bitgen(100 + k))
+        gen_g = np.random.Generator(bitgen(100 + k))
+        compiled = particleswarm(problem, lb, ub, gen_c, options, initial_swarm=init)
+        generic = particleswarm(lambda X: problem(X), lb, ub, gen_g, options, initial_swarm=init)
+        np.testing.assert_array_equal(compiled.x, generic.x)
+        assert (compiled.fval, compiled.n_iter, compiled.n_evals) == (
+            generic.fval,
+            generic.n_iter,
+            generic.n_evals,
+        )
+        assert (compiled.exitflag, compiled.used_zero) == (generic.exitflag, generic.used_zero)
+        # the generator is left where the generic loop leaves it
+        np.testing.assert_array_equal(gen_c.random(4), gen_g.random(4))

@@ -273,7 +273,7 @@ def lane_work(n_birds):
     """Work arrays of :func:`lane_fitness` for flocks of ``n_birds`` birds."""
     return (
         np.empty((3, n_birds, lanes.LANES)),
-        np.empty((7, lanes.LANES)),
+        np.empty((13, lanes.LANES)),
         np.empty((n_birds, 2)),
         np.empty((n_birds, 2)),
         np.empty((3, n_birds)),

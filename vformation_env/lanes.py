@@ -9,11 +9,11 @@ every branch becomes a select, and LLVM vectorises the inner loop. A cheap first
 over the chunk tells whether ``j`` can block ``i`` or wash it in any lane; the
 clear-view and the wash passes run only where it can.
 
-That needs ``exp`` and ``atan`` as plain arithmetic (:func:`exp_neg`,
-:func:`atan_small`; :func:`cos_sin` serves the planners' polar decoding). ``erf`` is
-needed only where it has not saturated (``|z| < 6``), which is rare: the vector pass
-takes ``erf(z)`` as ``sign(z)`` and the few lanes that need it are corrected with
-libm's ``erf`` afterwards. The geometry (``ahead``, ``lat``) and the view-cone tests
+That needs ``exp``, ``atan`` and ``erf`` as plain arithmetic (:func:`exp_neg`,
+:func:`atan_small`, :func:`erf_small`; :func:`cos_sin` serves the planners' polar
+decoding). ``erf`` is needed only where it has not saturated (``|z| < 6``): the wash
+pass takes ``erf(z)`` as ``sign(z)``, and the lanes that need more are packed together
+and corrected by a vector pass over them. The geometry (``ahead``, ``lat``) and the view-cone tests
 use the same operations as ``state_fitness``, so the decisions that make ``J`` jump
 (in front or behind, blocking or not) are the scalar kernel's, bit for bit; the values
 agree to a few units in the last place (``tests/test_lanes.py``).
@@ -32,7 +32,15 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-__all__ = ["LANES", "THETA_LIMIT", "atan_small", "chunk_fitness", "cos_sin", "exp_neg"]
+__all__ = [
+    "LANES",
+    "THETA_LIMIT",
+    "atan_small",
+    "chunk_fitness",
+    "cos_sin",
+    "erf_small",
+    "exp_neg",
+]
 
 #: Flocks per chunk: enough for the vector loops to pay off, small enough that a
 #: chunk's arrays stay in the L1 cache.
@@ -84,6 +92,70 @@ _ATAN_COEF = (
     -0.02163673098515392,
     0.006623519794136648,
 )
+# erf(z) for |z| < 6 (the lanes where it has not saturated): erf(a) = a * P(a**2) for
+# a = |z| < 1, else erf(a) = 1 - exp(-a**2) * erfcx(a) with erfcx(a) = exp(a**2) erfc(a)
+# by a polynomial in (a - c) / h on [1, 2.5] and on [2.5, 6] (degrees 11, 17 and 16,
+# interpolating at Chebyshev nodes, solved in 40-digit arithmetic); measured worst
+# error 2.2e-16 (absolute), see tests/test_lanes.py.
+#: erf(a) / a ~ sum_k _ERF_SMALL[k] a**(2k), a in [0, 1]
+_ERF_SMALL = (
+    1.1283791670955126,
+    -0.37612638903183543,
+    0.11283791670945006,
+    -0.02686617064323777,
+    0.0052239776071164225,
+    -0.0008548325975389692,
+    0.00012055294904839707,
+    -1.492473690741966e-05,
+    1.6447424703317362e-06,
+    -1.6208483801871705e-07,
+    1.3720064546777686e-08,
+    -7.795898827002142e-10,
+)
+#: erfcx(a) ~ sum_k _ERFCX_MID[k] s**k, s = (a - 1.75) / 0.75, a in [1, 2.5]
+_ERFCX_MID = (
+    0.2849722347374364,
+    -0.0982322591358639,
+    0.03136704192398451,
+    -0.009390935492460326,
+    0.002659179124249122,
+    -0.0007168914456118457,
+    0.0001849560777696111,
+    -4.585616713646622e-05,
+    1.0962896542159193e-05,
+    -2.5345107841273393e-06,
+    5.680082501519666e-07,
+    -1.236603545911042e-07,
+    2.6214568079487618e-08,
+    -5.413557157390592e-09,
+    1.0771290313630326e-09,
+    -2.1245086396244978e-10,
+    4.8546206397191835e-11,
+    -9.112420747968596e-12,
+)
+#: erfcx(a) ~ sum_k _ERFCX_HIGH[k] s**k, s = (a - 4.25) / 1.75, a in [2.5, 6]
+_ERFCX_HIGH = (
+    0.12934527478598792,
+    -0.05065257997505813,
+    0.019391340463581565,
+    -0.007266954342301149,
+    0.002669003724448917,
+    -0.0009617326341446026,
+    0.0003403115108888953,
+    -0.00011835634003887862,
+    4.048691790079699e-05,
+    -1.3624659296851946e-05,
+    4.5184699008630915e-06,
+    -1.490554096698809e-06,
+    4.799778685654124e-07,
+    -1.376136771444552e-07,
+    4.340785233372781e-08,
+    -2.2011655755558453e-08,
+    6.672401239787541e-09,
+)
+_MID_C, _MID_S = 1.75, 1.0 / 0.75
+_HIGH_C, _HIGH_S = 4.25, 1.0 / 1.75
+
 #: the largest |x| atan_small is accurate for, and so the largest cone half-angle
 #: theta the lane kernel serves (a larger theta goes to the scalar kernel)
 ATAN_LIMIT = math.tan(math.pi / 6.0) * (1.0 + 1e-7)
@@ -137,6 +209,20 @@ def atan_small(x):  # pragma: no cover - compiled
     return x * p
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def erf_small(z):  # pragma: no cover - compiled
+    """``erf(z)`` for ``|z| <= 6`` in plain arithmetic (vectorisable; finite for any
+    finite ``z``, but only accurate up to 6)."""
+    a = min(abs(z), _ERF_SATURATED)
+    t = a * a
+    small = a * horner(_ERF_SMALL, t)
+    g_mid = horner(_ERFCX_MID, (a - _MID_C) * _MID_S)
+    g_high = horner(_ERFCX_HIGH, (a - _HIGH_C) * _HIGH_S)
+    large = 1.0 - exp_neg(t) * (g_mid if a < 2.5 else g_high)
+    r = small if a < 1.0 else large
+    return r if z >= 0.0 else -r
+
+
 # sin and cos: b = n * pi/2 + r, |r| <= pi/4 (Cody-Waite split of pi/2, exact for
 # |n| < 2**20), Taylor polynomials of sin r and cos r (remainders below 1e-18).
 _PIO2_HI = 1.5707963267341256
@@ -155,9 +241,14 @@ def cos_sin(b):  # pragma: no cover - compiled
     t = r * r
     s = r * horner(_SIN_COEF, t)
     c = horner(_COS_COEF, t)
-    quadrant = int(nf) & 3
-    cos_b = c if quadrant == 0 else (-s if quadrant == 1 else (-c if quadrant == 2 else s))
-    sin_b = s if quadrant == 0 else (c if quadrant == 1 else (-s if quadrant == 2 else -c))
+    # quadrant nf mod 4 in floating point (exact): integer conversions and chains of
+    # integer compares keep LLVM from vectorising a loop of this
+    quadrant = nf - 4.0 * math.floor(nf * 0.25)
+    odd = (quadrant == 1.0) | (quadrant == 3.0)
+    cos_b = s if odd else c
+    sin_b = c if odd else s
+    cos_b = -cos_b if (quadrant == 1.0) | (quadrant == 2.0) else cos_b
+    sin_b = -sin_b if quadrant >= 2.0 else sin_b
     return cos_b, sin_b
 
 
@@ -198,7 +289,7 @@ def chunk_fitness(
         Indices of the birds in the flock (the same for every lane).
     w, d0, lam, theta : float
         Model constants.
-    scratch : float64 array, shape ``(3, B, LANES)``; acc : ``(7, LANES)``
+    scratch : float64 array, shape ``(3, B, LANES)``; acc : ``(13, LANES)``
         Work space, overwritten.
     out : float64 array, shape ``(4, LANES)``
         Rows ``J, vm, cv, ub`` for lanes ``< n``. ``J = inf`` (parts NaN) for a flock
@@ -215,6 +306,12 @@ def chunk_fitness(
     stopped = acc[4]
     erf_z = acc[5]
     erf_w = acc[6]
+    ah = acc[7]  # this pair's ahead, lat and wash exponent in every lane
+    lt = acc[8]
+    qq = acc[9]
+    lane_of = acc[10]  # the lanes where erf has not saturated, packed
+    z_of = acc[11]
+    erf_of = acc[12]
     for k in range(n):
         vm[k] = 0.0
         cv[k] = 0.0
@@ -264,6 +361,9 @@ def chunk_fitness(
                 ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
                 front = ahead >= 0.0
                 q = _wash_exponent(ahead, lat, lat_up, lat_down, d0)
+                ah[k] = ahead
+                lt[k] = lat
+                qq[k] = q
                 n_block += 1 if front & ((lat - w) < tan_theta * ahead) else 0
                 wash = front & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
                 n_wash += 1 if wash else 0
@@ -271,7 +371,8 @@ def chunk_fitness(
                 # clear view: as state_fitness, with both edges of the blocked
                 # interval written as pi/2 - atan(x / ahead), |x| < tan(theta)
                 for k in range(n):
-                    ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
+                    ahead = ah[k]
+                    lat = lt[k]
                     t_ah = tan_theta * ahead
                     blocks = (ahead >= 0.0) & ((lat - w) < t_ah)
                     inv_ahead = 1.0 / (ahead if ahead > 0.0 else 1.0)
@@ -287,9 +388,10 @@ def chunk_fitness(
             # upwash (in front, lateral >= w - lambda) or downwash (behind it)
             n_erf = 0
             for k in range(n):
-                ahead, lat = _ahead_lateral(px, py, ux, uy, i, j, k)
+                ahead = ah[k]
+                lat = lt[k]
+                q = qq[k]
                 upwash = lat >= lat_down
-                q = _wash_exponent(ahead, lat, lat_up, lat_down, d0)
                 active = (ahead >= 0.0) & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
                 z = _SQRT2_8 * (lat - lat_down)
                 sm = 1.0 if z >= 0.0 else -1.0  # erf(z) where it has saturated
@@ -302,11 +404,19 @@ def chunk_fitness(
                 erf_w[k] = fe if needs_erf else 0.0
                 n_erf += 1 if needs_erf & active else 0
             if n_erf > 0:
-                # erf where it has not saturated: rare, so by the scalar libm call
+                # erf where it has not saturated: those lanes are packed together
+                # (without branches), so that the vector erf runs on them only
+                m = 0
                 for k in range(n):
-                    if erf_w[k] != 0.0:
-                        z = erf_z[k]
-                        up[k] += erf_w[k] * (math.erf(z) - (1.0 if z >= 0.0 else -1.0))
+                    lane_of[m] = k
+                    z_of[m] = erf_z[k]
+                    m += 1 if erf_w[k] != 0.0 else 0
+                for t in range(m):
+                    erf_of[t] = erf_small(z_of[t])
+                for t in range(m):
+                    k = int(lane_of[t])
+                    z = z_of[t]
+                    up[k] += erf_w[k] * (erf_of[t] - (1.0 if z >= 0.0 else -1.0))
         for k in range(n):
             um[k] += min(up[k], 1.0)
 
