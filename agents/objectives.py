@@ -471,7 +471,7 @@ class _PlanProblem:
     ) -> tuple[NDArray[np.float64], float, int, int, int]:
         """One PSO swarm on this objective in compiled code (the protocol of
         :func:`agents.pso.particleswarm`): the same result as the loop calling ``self``."""
-        words = state_words(gen)
+        words = state_words(gen, skip=int(opt[-1]) * lb.size)  # p * nvars: see swarm_move
         state, flag = _plan_swarm(gen, words, lb, ub, opt, init, self._kernel_args())
         restore_state(gen, words)
         return (*swarm_result(state), int(flag))

@@ -21,7 +21,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-__all__ = ["fill_uniform", "restore_state", "state_words"]
+__all__ = ["fill_uniform", "restore_state", "skip_ahead", "state_words"]
 
 _MASK64 = (1 << 64) - 1
 _MULTIPLIER = 0x2360ED051FC65DA44385DF649FCCF645  # PCG_DEFAULT_MULTIPLIER_128
@@ -31,27 +31,43 @@ def _split(x: int) -> tuple[int, int]:
     return (x >> 64) & _MASK64, x & _MASK64
 
 
-def state_words(gen: np.random.Generator) -> np.ndarray:
+def _jump(inc: int, steps: int) -> tuple[int, int]:
+    """``(A, C)`` with ``steps`` steps of the generator equal to ``s -> A s + C``."""
+    mod = 1 << 128
+    acc_a, acc_c = 1, 0
+    cur_a, cur_c = _MULTIPLIER, inc
+    while steps > 0:  # square and multiply on the affine maps
+        if steps & 1:
+            acc_a, acc_c = acc_a * cur_a % mod, (acc_c * cur_a + cur_c) % mod
+        cur_a, cur_c = cur_a * cur_a % mod, (cur_a + 1) * cur_c % mod
+        steps >>= 1
+    return acc_a, acc_c
+
+
+def state_words(gen: np.random.Generator, skip: int = 0) -> np.ndarray:
     """The state of ``gen``'s PCG64 and its jump constants, for :func:`fill_uniform`.
+
+    Parameters
+    ----------
+    gen : numpy.random.Generator
+    skip : int, default 0
+        Steps that :func:`skip_ahead` jumps over, ``>= 0``.
 
     Returns
     -------
-    ndarray of uint64, shape (12,) or (0,)
-        ``state, increment, a**4, c_4`` as (high, low) word pairs, then ``a, c``,
-        where one step is ``s -> a s + inc`` and four steps ``s -> a**4 s + c_4``;
-        empty if the bit generator is not exactly ``numpy.random.PCG64``.
+    ndarray of uint64, shape (16,) or (0,)
+        ``state, increment, a**4, c_4, a, increment, a_skip, c_skip`` as (high, low)
+        word pairs, where one step is ``s -> a s + increment``, four steps
+        ``s -> a**4 s + c_4`` and ``skip`` steps ``s -> a_skip s + c_skip``; empty if
+        the bit generator is not exactly ``numpy.random.PCG64``.
     """
     bitgen = gen.bit_generator
     if type(bitgen) is not np.random.PCG64:
         return np.empty(0, dtype=np.uint64)
     st = bitgen.state["state"]
     inc = st["inc"]
-    mod = 1 << 128
-    a4 = pow(_MULTIPLIER, 4, mod)
-    c4 = inc * (1 + _MULTIPLIER + _MULTIPLIER**2 + _MULTIPLIER**3) % mod
-    words = [*_split(st["state"]), *_split(inc), *_split(a4), *_split(c4)]
-    words += [*_split(_MULTIPLIER), *_split(inc)]
-    return np.array(words, dtype=np.uint64)
+    parts = [st["state"], inc, *_jump(inc, 4), _MULTIPLIER, inc, *_jump(inc, skip)]
+    return np.array([word for part in parts for word in _split(part)], dtype=np.uint64)
 
 
 def restore_state(gen: np.random.Generator, words: np.ndarray) -> None:
@@ -144,3 +160,11 @@ def fill_uniform(words, out):  # pragma: no cover - compiled
         last_hi, last_lo = h2, l2
     words[0] = last_hi
     words[1] = last_lo
+
+
+@numba.njit(cache=True, nogil=True)
+def skip_ahead(words):  # pragma: no cover - compiled
+    """A copy of ``words`` whose state is ``skip`` steps further (see :func:`state_words`)."""
+    out = words.copy()
+    out[0], out[1] = _affine_128(words[0], words[1], words[12], words[13], words[14], words[15])
+    return out

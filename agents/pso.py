@@ -70,7 +70,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from agents.pcg64 import fill_uniform
+from agents.pcg64 import fill_uniform, skip_ahead
 
 __all__ = ["PSOOptions", "PSOResult", "particleswarm"]
 
@@ -295,23 +295,26 @@ def _swarm_step(
     x, v, pbest_x, pbest_f, lb, ub, w, y1, y2, n_nb, u1, u2, u_nb, zero_vel
 ):  # pragma: no cover - compiled
     """Move every particle once, in place (synchronous update and bound handling)."""
-    p, d = x.shape
     g = _best_neighbours(pbest_f, n_nb, u_nb)
-    for i in range(p):
-        gi = g[i]
-        for j in range(d):
-            xi = x[i, j]
-            vel = (
-                w * v[i, j]
-                + y1 * u1[i, j] * (pbest_x[i, j] - xi)
-                + y2 * u2[i, j] * (pbest_x[gi, j] - xi)
-            )
-            xn = xi + vel
-            below = xn < lb[j]
-            above = xn > ub[j]
-            # selects, not branches, so that the loop vectorises
-            x[i, j] = lb[j] if below else (ub[j] if above else xn)
-            v[i, j] = 0.0 if (below | above) & zero_vel else vel
+    for i in range(x.shape[0]):
+        _move_particle(x, v, pbest_x, i, g[i], lb, ub, w, y1, y2, u1[i], u2[i], zero_vel)
+
+
+@numba.njit(cache=True, inline="always")
+def _move_particle(
+    x, v, pbest_x, i, gi, lb, ub, w, y1, y2, u1, u2, zero_vel
+):  # pragma: no cover - compiled
+    """Particle ``i``'s velocity and position update with neighbourhood best ``gi`` and
+    the uniforms ``u1``, ``u2`` ``(nvars,)``, in place."""
+    for j in range(x.shape[1]):
+        xi = x[i, j]
+        vel = w * v[i, j] + y1 * u1[j] * (pbest_x[i, j] - xi) + y2 * u2[j] * (pbest_x[gi, j] - xi)
+        xn = xi + vel
+        below = xn < lb[j]
+        above = xn > ub[j]
+        # selects, not branches, so that the loop vectorises
+        x[i, j] = lb[j] if below else (ub[j] if above else xn)
+        v[i, j] = 0.0 if (below | above) & zero_vel else vel
 
 
 @numba.njit(cache=True)
@@ -402,21 +405,27 @@ def swarm_start(gen, words, lb, ub, init, opt):  # pragma: no cover - compiled
 
     Draws, in this order, positions ``lb + (ub - lb) * U`` and velocities
     ``uniform(-r, r)`` with ``r = scale * (ub - lb)``, the same numbers as NumPy's
-    ``gen.random`` and ``gen.uniform`` would give. ``words``: see :func:`_fill_uniforms`.
+    ``gen.random`` and ``gen.uniform`` would give. ``words``: empty, or the
+    generator's PCG64 state with a skip of ``p * nvars`` steps
+    (:func:`agents.pcg64.state_words`).
     """
     p = int(opt[_N_PART])
     nvars = lb.shape[0]
-    u = np.empty(p * (2 * nvars + 1))  # reused by every move
-    _fill_uniforms(gen, words, u[: 2 * p * nvars])
     span = ub - lb
-    x = lb + span * u[: p * nvars].reshape((p, nvars))
+    x = np.empty((p, nvars))
+    v = np.empty((p, nvars))
+    _fill_uniforms(gen, words, x.reshape(-1))
+    _fill_uniforms(gen, words, v.reshape(-1))
     r = opt[_VEL_SCALE] * span
     width = r - (-r)
-    v = -r + width * u[p * nvars : 2 * p * nvars].reshape((p, nvars))
+    x = lb + span * x
+    v = -r + width * v
     for i in range(init.shape[0]):
         x[i] = init[i]
     hist = np.empty(int(opt[_WINDOW]) + 1)  # a ring: the last window + 1 bests
     st = np.zeros(6)
+    # the uniforms of one move: all of them, or with PCG64 two rows and u_nb
+    u = np.empty(p * (2 * nvars + 1) if words.shape[0] == 0 else 2 * nvars + p)
     return x, v, x.copy(), np.empty(p), np.empty(p), hist, st, u
 
 
@@ -500,17 +509,34 @@ def swarm_tell(state, opt):  # pragma: no cover - compiled
 @numba.njit(cache=True, nogil=True)
 def swarm_move(gen, words, state, lb, ub, opt):  # pragma: no cover - compiled
     """Step 3: draw ``u1``, ``u2`` ``(p, nvars)`` and the neighbour uniforms ``(p,)``, in
-    that order, and move every particle once. ``words``: see :func:`_fill_uniforms`."""
+    that order, and move every particle once. ``words``: as for :func:`swarm_start`."""
     x, v, pbest_x, pbest_f, f, hist, st, u = state
     p, nvars = x.shape
-    _fill_uniforms(gen, words, u)
-    u1 = u[: p * nvars].reshape((p, nvars))
-    u2 = u[p * nvars : 2 * p * nvars].reshape((p, nvars))
-    u_nb = u[2 * p * nvars :]
-    _swarm_step(
-        x, v, pbest_x, pbest_f, lb, ub, st[_W], opt[_Y1], opt[_Y2], int(st[_N_NB]),
-        u1, u2, u_nb, opt[_ZERO_VEL] > 0.0,
-    )  # fmt: skip
+    w, y1, y2 = st[_W], opt[_Y1], opt[_Y2]
+    n_nb = int(st[_N_NB])
+    zero_vel = opt[_ZERO_VEL] > 0.0
+    if words.shape[0] == 0:
+        _fill_uniforms(gen, words, u)
+        u1 = u[: p * nvars].reshape((p, nvars))
+        u2 = u[p * nvars : 2 * p * nvars].reshape((p, nvars))
+        _swarm_step(
+            x, v, pbest_x, pbest_f, lb, ub, w, y1, y2, n_nb, u1, u2, u[2 * p * nvars :], zero_vel
+        )
+    else:
+        # PCG64: three cursors into the stream, at u1, u2 and u_nb, so that each
+        # particle's u1 and u2 rows are drawn right where they are used instead of
+        # passing the whole move's uniforms through memory
+        at_u2 = skip_ahead(words)
+        at_nb = skip_ahead(at_u2)
+        u1, u2, u_nb = u[:nvars], u[nvars : 2 * nvars], u[2 * nvars :]
+        fill_uniform(at_nb, u_nb)
+        g = _best_neighbours(pbest_f, n_nb, u_nb)
+        for i in range(p):
+            fill_uniform(words, u1)
+            fill_uniform(at_u2, u2)
+            _move_particle(x, v, pbest_x, i, g[i], lb, ub, w, y1, y2, u1, u2, zero_vel)
+        words[0] = at_nb[0]
+        words[1] = at_nb[1]
     st[_K] += 1.0
 
 
