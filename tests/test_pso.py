@@ -453,7 +453,8 @@ def test_compiled_swarm_matches_the_generic_loop(options, bitgen):
         gen_c = np.random.Generator(bitgen(100 + k))
         gen_g = np.random.Generator(bitgen(100 + k))
         compiled = particleswarm(problem, lb, ub, gen_c, options, initial_swarm=init)
-        generic = particleswarm(lambda X: problem(X), lb, ub, gen_g, options, initial_swarm=init)
+        plain = problem.__call__  # a bound method: no compiled_swarm, so the generic loop
+        generic = particleswarm(plain, lb, ub, gen_g, options, initial_swarm=init)
         np.testing.assert_array_equal(compiled.x, generic.x)
         assert (compiled.fval, compiled.n_iter, compiled.n_evals) == (
             generic.fval,
