@@ -55,9 +55,9 @@ from agents.pcg64 import restore_state, state_words
 from agents.pso import CONTINUE, swarm_move, swarm_result, swarm_start, swarm_tell
 from vformation_env.collisions import pair_collides
 from vformation_env.config import FlockConfig
-from vformation_env.dynamics import bird_velocity
+from vformation_env.dynamics import bird_velocity_at
 from vformation_env.fitness import lane_fitness, lane_work
-from vformation_env.lanes import LANES, cos_sin
+from vformation_env.lanes import LANES, THETA_LIMIT, cos_sin
 
 __all__ = [
     "CARTESIAN",
@@ -114,6 +114,11 @@ def _control_kernel(
     n_fly = idx.shape[0]
     members, lane, terms, work = _lane_arrays(n_birds, alive)
     px, py, vx, vy = lane[0], lane[1], lane[2], lane[3]
+    # The birds' speeds, which the step needs: the lane fitness leaves those of the
+    # state it scored in its work array; wider cones are scored flock by flock, and
+    # then the step computes them itself.
+    spd = work[0][0]
+    own_speed = theta > THETA_LIMIT
     xt = np.empty((n_vars, LANES))
     acc = np.empty((3, n_fly, LANES))  # decoded accelerations (x, y, squared norm)
     best = np.empty(LANES)
@@ -129,6 +134,11 @@ def _control_kernel(
                 py[i, k] = pos[i, 1]
                 vx[i, k] = vel[i, 0]
                 vy[i, k] = vel[i, 1]
+        for q in range(n_fly):
+            i = idx[q]
+            s0 = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
+            for k in range(n):
+                spd[i, k] = s0
         for k in range(n):
             best[k] = math.inf
             bad[k] = 0.0
@@ -137,7 +147,7 @@ def _control_kernel(
             for q in range(n_fly):
                 xa, xb = xt[base + 2 * q], xt[base + 2 * q + 1]
                 _lane_decode(xa, xb, n, radius[q], polar, acc, q)
-                _lane_step(acc, q, n, idx[q], px, py, vx, vy, rho, v_max)
+                _lane_step(acc, q, n, idx[q], px, py, vx, vy, spd, own_speed, rho, v_max)
             if tau == 0:
                 for a in range(members.shape[0]):
                     for b in range(a + 1, members.shape[0]):
@@ -152,16 +162,22 @@ def _control_kernel(
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _lane_step(acc, q, n, i, px, py, vx, vy, rho, v_max):  # pragma: no cover - compiled
-    """Step bird ``i`` in every lane (d = 0) with the accelerations ``acc[0:2, q]``."""
+def _lane_step(
+    acc, q, n, i, px, py, vx, vy, spd, own_speed, rho, v_max
+):  # pragma: no cover - compiled
+    """Step bird ``i`` in every lane (d = 0) with the accelerations ``acc[0:2, q]``;
+    ``spd[i]`` holds its speeds (``sqrt(vx * vx + vy * vy)``), and with ``own_speed``
+    it is updated here."""
     for k in range(n):
         ax = acc[0, q, k]
         ay = acc[1, q, k]
-        nvx, nvy = bird_velocity(vx[i, k], vy[i, k], ax, ay, rho, v_max)
+        nvx, nvy = bird_velocity_at(vx[i, k], vy[i, k], spd[i, k], ax, ay, rho, v_max)
         vx[i, k] = nvx
         vy[i, k] = nvy
         px[i, k] += nvx
         py[i, k] += nvy
+        if own_speed:
+            spd[i, k] = math.sqrt(nvx * nvx + nvy * nvy)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

@@ -260,42 +260,77 @@ def _best_neighbours(pbest_f, n_nb, u_nb):  # pragma: no cover - compiled
     ``pbest_f`` (p,) personal best values (no NaN), ``1 <= n_nb <= p - 1``,
     ``u_nb`` (p,) uniforms in [0, 1). Returns int64 (p,).
     """
-    p = pbest_f.shape[0]
-    m = p - 1
     order = np.argsort(pbest_f, kind="mergesort")  # stable: ties by index
-    pos = np.empty(p, dtype=np.int64)
-    for k in range(p):
-        pos[order[k]] = k
-    # surv[r] = P(best of the subset has 0-based rank >= r) = C(m - r, n) / C(m, n)
+    return _pick_neighbours(pbest_f, order, _survival(pbest_f.shape[0], n_nb), u_nb)
+
+
+@numba.njit(cache=True, nogil=True)
+def _survival(p, n_nb):  # pragma: no cover - compiled
+    """``surv[r]`` = P(the best of ``n_nb`` others has 0-based rank >= r) =
+    ``C(m - r, n_nb) / C(m, n_nb)`` with ``m = p - 1``, for ``r = 0 .. m - n_nb``."""
+    m = p - 1
     last = m - n_nb
     surv = np.empty(last + 1)
     surv[0] = 1.0
     for r in range(1, last + 1):
         surv[r] = surv[r - 1] * (m - r + 1 - n_nb) / (m - r + 1)
+    return surv
+
+
+@numba.njit(cache=True, nogil=True)
+def _pick_neighbours(pbest_f, order, surv, u_nb):  # pragma: no cover - compiled
+    """:func:`_best_neighbours` given ``order`` (the stable argsort of ``pbest_f``) and
+    ``surv`` (:func:`_survival`)."""
+    p = pbest_f.shape[0]
+    last = surv.shape[0] - 1
+    pos = np.empty(p, dtype=np.int64)
+    for k in range(p):
+        pos[order[k]] = k
     g = np.empty(p, dtype=np.int64)
     for i in range(p):
         u = u_nb[i]
-        # q = number of r in [1, last] with surv[r] > u (surv is decreasing)
+        # q = number of r in [1, last] with surv[r] > u (surv is decreasing); the
+        # search is written with selects: its branches would be unpredictable
         lo = 0
         hi = last
         while lo < hi:
             mid = (lo + hi + 1) // 2
-            if surv[mid] > u:
-                lo = mid
-            else:
-                hi = mid - 1
+            above = surv[mid] > u
+            lo = mid if above else lo
+            hi = hi if above else mid - 1
         k = lo if lo < pos[i] else lo + 1
         c = order[k]
         g[i] = c if pbest_f[c] < pbest_f[i] else i
     return g
 
 
+@numba.njit(cache=True, nogil=True)
+def _resort(pbest_f, order, n_changed):  # pragma: no cover - compiled
+    """Restore ``order`` to the stable argsort of ``pbest_f`` after ``n_changed`` values
+    decreased: by insertion (ties by index) when few did, else from scratch."""
+    p = pbest_f.shape[0]
+    if n_changed > 16:
+        order[:] = np.argsort(pbest_f, kind="mergesort")
+        return
+    for t in range(1, p):
+        c = order[t]
+        fc = pbest_f[c]
+        s = t
+        while s > 0:
+            prev = order[s - 1]
+            fp = pbest_f[prev]
+            if fp > fc or (fp == fc and prev > c):
+                order[s] = prev
+                s -= 1
+            else:
+                break
+        order[s] = c
+
+
 @numba.njit(cache=True)
-def _swarm_step(
-    x, v, pbest_x, pbest_f, lb, ub, w, y1, y2, n_nb, u1, u2, u_nb, zero_vel
-):  # pragma: no cover - compiled
-    """Move every particle once, in place (synchronous update and bound handling)."""
-    g = _best_neighbours(pbest_f, n_nb, u_nb)
+def _swarm_step(x, v, pbest_x, g, lb, ub, w, y1, y2, u1, u2, zero_vel):  # pragma: no cover
+    """Move every particle once, in place (synchronous update and bound handling), with
+    the neighbourhood bests ``g`` (p,)."""
     for i in range(x.shape[0]):
         _move_particle(x, v, pbest_x, i, g[i], lb, ub, w, y1, y2, u1[i], u2[i], zero_vel)
 
@@ -319,26 +354,31 @@ def _move_particle(
 
 @numba.njit(cache=True)
 def _update_bests(x, f, pbest_x, pbest_f):  # pragma: no cover - compiled
-    """Personal bests improve on strict decrease, in place; returns argmin of pbest_f."""
+    """Personal bests improve on strict decrease, in place; returns the argmin of
+    pbest_f and how many improved."""
     p, d = x.shape
     i_min = 0
+    n_improved = 0
     for i in range(p):
         if f[i] < pbest_f[i]:
             pbest_f[i] = f[i]
+            n_improved += 1
             for j in range(d):
                 pbest_x[i, j] = x[i, j]
         if pbest_f[i] < pbest_f[i_min]:
             i_min = i
-    return i_min
+    return i_min, n_improved
 
 
 # --------------------------------------------------------------------------- swarm state
 #
-# One swarm's state is the tuple ``(x, v, pbest_x, pbest_f, f, history, st, u)``: positions
-# and velocities ``(p, nvars)``, personal bests ``(p, nvars)`` and ``(p,)``, the buffer
-# the objective writes its values into ``(p,)``, the best values of the last
-# ``stall window + 1`` iterations (a ring) and the scalars
-# ``st = [k, best, i_best, stall, n_nb, w]`` and the buffer of one move's uniforms.
+# One swarm's state is the tuple ``(x, v, pbest_x, pbest_f, f, history, st, u, order,
+# surv)``: positions and velocities ``(p, nvars)``, personal bests ``(p, nvars)`` and
+# ``(p,)``, the buffer the objective writes its values into ``(p,)``, the best values of
+# the last ``stall window + 1`` iterations (a ring), the scalars
+# ``st = [k, best, i_best, stall, n_nb, w, n_nb of surv]``, the buffer of one move's
+# uniforms, the personal bests' stable argsort (kept sorted from one iteration to the
+# next) and the neighbour sampler's ``surv`` (recomputed when ``n_nb`` changes).
 # A swarm runs as ``swarm_start``, one evaluation of ``x`` into ``f``, ``swarm_tell``,
 # then ``swarm_move``, evaluation, ``swarm_tell`` until ``swarm_tell`` returns a
 # flag other than CONTINUE. The generic loop (``_run_swarm``) evaluates a Python
@@ -352,7 +392,7 @@ CONTINUE = 2
 _MAX_ITER, _WINDOW, _FUNC_TOL, _LIMIT, _W_LO, _W_HI, _Y1, _Y2 = range(8)
 _MIN_NB, _ADAPT_ON_STALL, _ZERO_VEL, _VEL_SCALE, _N_PART = range(8, 13)
 # the fields of st
-_K, _BEST, _I_BEST, _STALL, _N_NB, _W = range(6)
+_K, _BEST, _I_BEST, _STALL, _N_NB, _W, _SURV_NB = range(7)
 
 
 def swarm_options(options: PSOOptions, nvars: int) -> np.ndarray:
@@ -423,10 +463,11 @@ def swarm_start(gen, words, lb, ub, init, opt):  # pragma: no cover - compiled
     for i in range(init.shape[0]):
         x[i] = init[i]
     hist = np.empty(int(opt[_WINDOW]) + 1)  # a ring: the last window + 1 bests
-    st = np.zeros(6)
+    st = np.zeros(7)
     # the uniforms of one move: all of them, or with PCG64 two rows and u_nb
     u = np.empty(p * (2 * nvars + 1) if words.shape[0] == 0 else 2 * nvars + p)
-    return x, v, x.copy(), np.empty(p), np.empty(p), hist, st, u
+    order = np.arange(p)  # of the personal bests, set by swarm_tell
+    return x, v, x.copy(), np.empty(p), np.empty(p), hist, st, u, order, np.empty(p)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -472,7 +513,7 @@ def swarm_tell(state, opt):  # pragma: no cover - compiled
     improve them on strict decrease and the neighbourhood and inertia adapt (step 4).
     Returns the exit flag, or CONTINUE.
     """
-    x, v, pbest_x, pbest_f, f, hist, st, u = state
+    x, v, pbest_x, pbest_f, f, hist, st, u, order, surv = state
     p = f.shape[0]
     for i in range(p):
         if math.isnan(f[i]):
@@ -489,8 +530,11 @@ def swarm_tell(state, opt):  # pragma: no cover - compiled
         st[_STALL] = 0.0
         st[_N_NB] = opt[_MIN_NB]
         st[_W] = opt[_W_HI] if opt[_W_HI] > 0.0 else opt[_W_LO]
+        st[_SURV_NB] = 0.0  # surv not computed yet
+        order[:] = np.argsort(pbest_f, kind="mergesort")
     else:
-        i_min = _update_bests(x, f, pbest_x, pbest_f)
+        i_min, n_improved = _update_bests(x, f, pbest_x, pbest_f)
+        _resort(pbest_f, order, n_improved)
         improved = pbest_f[i_min] < st[_BEST]
         if improved:
             st[_I_BEST] = i_min
@@ -507,10 +551,21 @@ def swarm_tell(state, opt):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _neighbours(state, n_nb, u_nb):  # pragma: no cover - compiled
+    """:func:`_best_neighbours` from the swarm's sorted order and cached ``surv``."""
+    pbest_f, st, order, surv = state[3], state[6], state[8], state[9]
+    last = pbest_f.shape[0] - 1 - n_nb
+    if st[_SURV_NB] != n_nb:
+        surv[: last + 1] = _survival(pbest_f.shape[0], n_nb)
+        st[_SURV_NB] = n_nb
+    return _pick_neighbours(pbest_f, order, surv[: last + 1], u_nb)
+
+
+@numba.njit(cache=True, nogil=True)
 def swarm_move(gen, words, state, lb, ub, opt):  # pragma: no cover - compiled
     """Step 3: draw ``u1``, ``u2`` ``(p, nvars)`` and the neighbour uniforms ``(p,)``, in
     that order, and move every particle once. ``words``: as for :func:`swarm_start`."""
-    x, v, pbest_x, pbest_f, f, hist, st, u = state
+    x, v, pbest_x, pbest_f, f, hist, st, u, order, surv = state
     p, nvars = x.shape
     w, y1, y2 = st[_W], opt[_Y1], opt[_Y2]
     n_nb = int(st[_N_NB])
@@ -519,9 +574,8 @@ def swarm_move(gen, words, state, lb, ub, opt):  # pragma: no cover - compiled
         _fill_uniforms(gen, words, u)
         u1 = u[: p * nvars].reshape((p, nvars))
         u2 = u[p * nvars : 2 * p * nvars].reshape((p, nvars))
-        _swarm_step(
-            x, v, pbest_x, pbest_f, lb, ub, w, y1, y2, n_nb, u1, u2, u[2 * p * nvars :], zero_vel
-        )
+        g = _neighbours(state, n_nb, u[2 * p * nvars :])
+        _swarm_step(x, v, pbest_x, g, lb, ub, w, y1, y2, u1, u2, zero_vel)
     else:
         # PCG64: three cursors into the stream, at u1, u2 and u_nb, so that each
         # particle's u1 and u2 rows are drawn right where they are used instead of
@@ -530,7 +584,7 @@ def swarm_move(gen, words, state, lb, ub, opt):  # pragma: no cover - compiled
         at_nb = skip_ahead(at_u2)
         u1, u2, u_nb = u[:nvars], u[nvars : 2 * nvars], u[2 * nvars :]
         fill_uniform(at_nb, u_nb)
-        g = _best_neighbours(pbest_f, n_nb, u_nb)
+        g = _neighbours(state, n_nb, u_nb)
         for i in range(p):
             fill_uniform(words, u1)
             fill_uniform(at_u2, u2)

@@ -13,9 +13,14 @@ once in a pool of 2 worker processes, each into a fresh store. Measured in the s
   a zero-controller run of 2 games, which a long run pays once per row.
 
 It then projects Table 1 at 2,000 runs per row on 2 workers:
-``sum over rows (2000 / games_per_s(row) + startup)`` and compares it with the target of
-2 hours on a 2-core machine. Without :mod:`agents.ampc` it says so and times the zero
-controller only.
+``sum over rows (2000 / busy_rate(row) + startup)`` with ``busy_rate = 2 games / (mean
+wall time of a game in the 2-worker run)``: a long run keeps both workers busy, while a
+short sample's 2-worker time is set by its slowest game (the "2 workers" column). The
+games are heavy-tailed (a lost bird-3 game tries every horizon at every step), so a
+few games per row give a rough projection; ``--games 40`` or more gives a steadier
+one, and the time of a real run (``vformation reproduce table1 --runs N``) is the
+measurement. It compares the projection with the target of 2 hours on a 2-core
+machine. Without :mod:`agents.ampc` it says so and times the zero controller only.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ class Timing:
     summary: Summary
     slowest: float
     mean_lost: float | None
+    busy: float  # the games' own wall times, summed over the workers
 
     @property
     def rate(self) -> float:
@@ -63,7 +69,8 @@ def _time(exp: Experiment, games: int, seed: int, workers: int, folder: str, tag
         runs = store.runs(summary.config_id)
     lost = [r.wall_time for r in runs if not r.won]
     slowest = max(r.wall_time for r in runs)
-    return Timing(games, elapsed, summary, slowest, sum(lost) / len(lost) if lost else None)
+    busy = sum(r.wall_time for r in runs)
+    return Timing(games, elapsed, summary, slowest, sum(lost) / len(lost) if lost else None, busy)
 
 
 def _ampc_available() -> str | None:
@@ -124,7 +131,7 @@ def main(argv: list[str] | None = None) -> None:
             f"(master seed {args.seed}), the same games on 1 and 2 workers"
         )
         print(
-            f"{'row':<8} {'1 worker':>10} {'2 workers':>10} {'2w steady':>10} {'speed-up':>9} "
+            f"{'row':<8} {'1 worker':>10} {'2 workers':>10} {'2w busy':>10} {'speed-up':>9} "
             f"{'s/game':>7} {'slowest':>8} {'s/loss':>7} {'wins':>6} {'conv':>6} {'horizon':>8}"
             "   (games/s; s: seconds of one game, 1 worker)"
         )
@@ -134,7 +141,10 @@ def main(argv: list[str] | None = None) -> None:
             play_experiment(exp.to_config(), 0, args.seed + 1)  # warm: compile / load
             one = _time(exp, args.games, args.seed, 1, folder, f"one-{row.label}")
             two = _time(exp, args.games, args.seed, 2, folder, f"two-{row.label}")
-            steady = args.games / max(two.elapsed - startup, 1e-9)
+            # A short sample's 2-worker time is set by its slowest game while the other
+            # worker idles; a long run keeps both busy, so it plays 2 games per mean
+            # game time measured with both workers running.
+            steady = 2 * args.games / max(two.busy, 1e-9)
             projected += PAPER_RUNS / steady + startup
             s = one.summary
             conv = "-" if s.mean_duration is None else f"{s.mean_duration:.2f}"

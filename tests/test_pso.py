@@ -13,6 +13,7 @@ from agents.pso import (
     PSOResult,
     _adapt,
     _best_neighbours,
+    _resort,
     particleswarm,
 )
 
@@ -464,3 +465,16 @@ def test_compiled_swarm_matches_the_generic_loop(options, bitgen):
         assert (compiled.exitflag, compiled.used_zero) == (generic.exitflag, generic.used_zero)
         # the generator is left where the generic loop leaves it
         np.testing.assert_array_equal(gen_c.random(4), gen_g.random(4))
+
+
+@pytest.mark.parametrize("n_changed", [0, 1, 5, 16, 17, 200])
+def test_resort_keeps_the_stable_argsort_of_decreasing_values(n_changed):
+    rng = np.random.default_rng(n_changed)
+    values = np.round(rng.random(300), 2)  # many ties
+    values[:20] = np.inf
+    order = np.argsort(values, kind="mergesort")
+    for _ in range(30):
+        changed = rng.choice(300, size=min(n_changed, 300), replace=False)
+        values[changed] -= np.round(rng.random(changed.size), 2) * rng.integers(0, 2, changed.size)
+        _resort(values, order, changed.size)
+        np.testing.assert_array_equal(order, np.argsort(values, kind="mergesort"))

@@ -111,8 +111,14 @@ def bird_velocity(vx, vy, ax, ay, rho, v_max):
     (``v_max <= 0``: no cap). Written with selects, no branches, so that a loop of it
     over many flocks vectorises.
     """
+    return bird_velocity_at(vx, vy, math.sqrt(vx * vx + vy * vy), ax, ay, rho, v_max)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def bird_velocity_at(vx, vy, speed, ax, ay, rho, v_max):
+    """:func:`bird_velocity` given ``speed = sqrt(vx * vx + vy * vy)`` (computed so)."""
     na = math.sqrt(ax * ax + ay * ay)
-    bound = rho * math.sqrt(vx * vx + vy * vy)
+    bound = rho * speed
     clip = na > bound
     s = bound / (na if clip else 1.0)
     nvx = vx + (ax * s if clip else ax)
