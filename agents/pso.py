@@ -53,11 +53,21 @@ the rank is always 1 and ``g`` is the global best.
 
 Randomness and reproducibility
 ------------------------------
-All random numbers come from the ``numpy.random.Generator`` (drawn in NumPy and passed
-to the compiled kernel), in a fixed order: initial positions, initial velocities, then
-per iteration ``u1``, ``u2`` (each ``(p, nvars)``) and the neighbour uniforms ``(p,)``.
-Swarms run one after another on the same generator. The same seed gives the same
-result.
+All random numbers come from the ``numpy.random.Generator``, in a fixed order: initial
+positions, initial velocities (each ``(p, nvars)``), then per iteration ``u1``, ``u2``
+(each ``(p, nvars)``) and the neighbour uniforms ``(p,)``; they are the numbers
+``gen.random`` would give in that order, and the generator is left where those calls
+would leave it. Swarms run one after another on the same generator. The same seed
+gives the same result, whichever loop runs the swarm.
+
+Compiled swarms
+---------------
+The algorithm is written as compiled steps on a swarm state (``swarm_start``, then
+``swarm_tell`` after each evaluation of the positions and ``swarm_move`` between
+evaluations). :func:`particleswarm` runs them around a Python objective; an objective
+with a ``compiled_swarm`` method (the planning problems of :mod:`agents.objectives`)
+runs the same steps around its compiled objective in one call. With a PCG64 generator
+the uniforms are drawn by :mod:`agents.pcg64` inside the compiled steps.
 """
 
 from __future__ import annotations
