@@ -464,12 +464,16 @@ class _PlanProblem:
     def _kernel_args(self) -> tuple:
         """The problem as :func:`_plan_values` reads it (after ``X``, before ``out``)."""
         c = self.config
-        attack = isinstance(self, AttackProblem)
+        attack = self._n_displaced() > 0
         return (
             attack, self.pos, self.vel, self.alive, self.idx, self.radius, self.horizon,
-            self._polar, self.n_displaced if attack else 0, c.w, c.d0, c.lam, c.theta, c.rho,
+            self._polar, self._n_displaced(), c.w, c.d0, c.lam, c.theta, c.rho,
             0.0 if c.v_max is None else c.v_max, c.d_min,
         )  # fmt: skip
+
+    def _n_displaced(self) -> int:
+        """Birds displaced per step: 0 for the controller's problem."""
+        return 0
 
     def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         Xc = self._batch(X)
@@ -585,6 +589,9 @@ class AttackProblem(_PlanProblem):
         set_(self, "n_displaced", int(self.n_displaced))
         set_(self, "max_displacement", m)
         set_(self, "radius", np.full(self.idx.size, m))
+
+    def _n_displaced(self) -> int:
+        return self.n_displaced
 
     def displacements(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Planned displacements of one plan after the budget projection, ``(h, B, 2)``.
