@@ -13,6 +13,7 @@ from vformation.smc.stats import (
     clopper_pearson,
     hoeffding_half_width,
     okamoto_sample_size,
+    rate_percent,
     sprt_decide,
     wilson_interval,
 )
@@ -204,3 +205,21 @@ def test_sprt_undecided_when_outcomes_run_out_and_frozen_once_decided():
     assert fresh.decision is None and fresh.n == 0 and fresh.theta == test.theta
     test.reset()
     assert test.decision is None and test.llr == 0.0
+
+
+@pytest.mark.parametrize(
+    ("rate", "text"),
+    [(1.0, "100.0"), (0.0, "0.0"), (0.977, "97.7"), (1999 / 2000, "99.95"),
+     (1e-5, "0.001"), (0.99999, "99.999"), (0.9994, "99.9"), (1 - 1e-9, "99.9999999")],
+)  # fmt: skip
+def test_rate_percent_never_rounds_a_split_sample_to_all_or_nothing(rate, text):
+    assert rate_percent(rate) == text
+
+
+def test_rate_percent_decimals_and_bad_input():
+    assert rate_percent(0.5, decimals=0) == "50" and rate_percent(0.9996, decimals=0) == "99.96"
+    for bad in (-0.1, 1.5, float("nan"), "0.5", True):
+        with pytest.raises(ValueError, match="rate must be a fraction in \\[0, 1\\]"):
+            rate_percent(bad)
+    with pytest.raises(ValueError, match="decimals must be an integer >= 0"):
+        rate_percent(0.5, decimals=-1)

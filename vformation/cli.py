@@ -74,7 +74,14 @@ from vformation.experiments import (
     reproduce,
     run_experiment,
 )
-from vformation.smc import SPRT, Store, additive_sample_size, config_id, game_seed_sequence
+from vformation.smc import (
+    SPRT,
+    Store,
+    additive_sample_size,
+    config_id,
+    game_seed_sequence,
+    rate_percent,
+)
 from vformation.train_cli import add_train_command
 
 __all__ = [
@@ -701,7 +708,7 @@ def _print_markdown(title: str, results: list[RowResult], args: argparse.Namespa
         s, p = r.summary, r.row.paper
         lo, hi = s.clopper_pearson
         print(
-            f"| {r.label} | {s.runs} | {s.wins} | {100 * s.success_rate:.1f}% "
+            f"| {r.label} | {s.runs} | {s.wins} | {rate_percent(s.success_rate)}% "
             f"| [{100 * lo:.1f}, {100 * hi:.1f}] | {p.success_percent:.1f}% | {r.verdict} "
             f"| {_fmt(s.mean_duration)} ({_fmt(p.duration)}) "
             f"| {_fmt(s.mean_horizon)} ({_fmt(p.horizon)}) |"
@@ -721,7 +728,7 @@ def _print_table(title: str, results: list[RowResult], args: argparse.Namespace)
         s, p = r.summary, r.row.paper
         lo, hi = s.clopper_pearson
         print(
-            f"{r.label:<22} {s.runs:>5} {s.wins:>5} {100 * s.success_rate:>7.1f}% "
+            f"{r.label:<22} {s.runs:>5} {s.wins:>5} {rate_percent(s.success_rate):>7}% "
             f"{f'[{100 * lo:.1f}, {100 * hi:.1f}]':>18} {p.success_percent:>6.1f}%  "
             f"{r.verdict:<10} {f'{_fmt(s.mean_duration)} ({_fmt(p.duration)})':>15} "
             f"{f'{_fmt(s.mean_horizon)} ({_fmt(p.horizon)})':>13}"

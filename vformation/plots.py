@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
+from vformation.smc import rate_percent
+
 __all__ = ["plot_durations", "plot_horizons", "plot_success_rates"]
 
 _MISSING = object()
@@ -158,8 +160,9 @@ def plot_success_rates(
         zorder=3,
         label=interval_name,
     )
-    for xi, r, d in zip(ours_x, rate, data, strict=True):
-        ax.text(xi, d["hi"] * 100 + 1.5, f"{r:.1f}", ha="center", va="bottom", fontsize=8)
+    for xi, d in zip(ours_x, data, strict=True):
+        text = rate_percent(d["rate"])
+        ax.text(xi, d["hi"] * 100 + 1.5, text, ha="center", va="bottom", fontsize=8)
     if has_paper:
         px = [xi + width / 2 for xi, d in zip(x, data, strict=True) if d["paper"] is not None]
         pv = [d["paper"] * 100 for d in data if d["paper"] is not None]

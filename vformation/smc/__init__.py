@@ -17,6 +17,7 @@ from .stats import (
     clopper_pearson,
     hoeffding_half_width,
     okamoto_sample_size,
+    rate_percent,
     sprt_decide,
     wilson_interval,
 )
@@ -34,6 +35,7 @@ __all__ = [
     "game_seed_sequence",
     "hoeffding_half_width",
     "okamoto_sample_size",
+    "rate_percent",
     "run_smc",
     "sprt_decide",
     "summarize",

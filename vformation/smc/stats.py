@@ -28,6 +28,7 @@ __all__ = [
     "clopper_pearson",
     "hoeffding_half_width",
     "okamoto_sample_size",
+    "rate_percent",
     "sprt_decide",
     "wilson_interval",
 ]
@@ -181,6 +182,33 @@ def hoeffding_half_width(n: int, delta: float) -> float:
 
 
 # ------------------------------------------------------------- incomplete beta function
+def rate_percent(rate: float, decimals: int = 1) -> str:
+    """A success rate as percentage text that never rounds a split sample to 0 or 100.
+
+    Parameters
+    ----------
+    rate : float
+        Fraction of runs won, in ``[0, 1]``.
+    decimals : int, default 1
+        Decimals used unless rounding would print a rate that is not exactly 1 as
+        ``100.0`` (or one that is not 0 as ``0.0``); then more are used, up to 12.
+
+    Returns
+    -------
+    str
+        The percentage without the sign: ``"97.7"``, ``"99.95"`` for 1,999 wins of
+        2,000, ``"100.0"`` only for a rate of exactly 1.
+    """
+    if isinstance(rate, bool) or not isinstance(rate, Real) or not 0 <= rate <= 1:
+        raise ValueError(f"rate must be a fraction in [0, 1], got {rate!r}")
+    decimals = _check_int("decimals", decimals, 0)
+    text = f"{100 * rate:.{decimals}f}"
+    while decimals < 12 and ((rate < 1 and float(text) >= 100) or (rate > 0 and float(text) <= 0)):
+        decimals += 1
+        text = f"{100 * rate:.{decimals}f}"
+    return text
+
+
 def _beta_continued_fraction(a: float, b: float, x: float) -> float:
     """Continued fraction of the incomplete beta function (modified Lentz's method)."""
     tiny = 1e-300
