@@ -604,28 +604,11 @@ def swarm_move(gen, words, state, lb, ub, opt):  # pragma: no cover - compiled
     st[_K] += 1.0
 
 
-def swarm_result(state) -> tuple[np.ndarray, float, int, int, int]:
+def swarm_result(state) -> tuple[np.ndarray, float, int, int]:
     """``(x_best, f_best, n_iter, n_evals)`` of a finished swarm (exit flag not included)."""
     pbest_x, st = state[2], state[6]
     k = int(st[_K])
     return pbest_x[int(st[_I_BEST])].copy(), float(st[_BEST]), k, pbest_x.shape[0] * (k + 1)
-
-
-def _adapt(
-    improved: bool,
-    stall: int,
-    n_nb: int,
-    w: float,
-    min_nb: int,
-    p: int,
-    options: PSOOptions,
-) -> tuple[int, int, float]:
-    """SPEC section 4 step 4 with the options of a :class:`PSOOptions`."""
-    low, high = options.inertia_range
-    stall, n_nb, w = _adapt_kernel(
-        improved, stall, n_nb, w, min_nb, p, options.adapt_inertia_on_stall, low, high
-    )
-    return int(stall), int(n_nb), float(w)
 
 
 def _evaluate(objective: Objective, x: np.ndarray) -> np.ndarray:

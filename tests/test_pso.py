@@ -11,7 +11,7 @@ import pytest
 from agents.pso import (
     PSOOptions,
     PSOResult,
-    _adapt,
+    _adapt_kernel,
     _best_neighbours,
     _resort,
     particleswarm,
@@ -311,6 +311,15 @@ def test_full_neighbourhood_is_global_best():
     pbest = np.random.default_rng(0).random(50)
     g = _best_neighbours(pbest, 49, np.random.default_rng(1).random(50))
     assert np.all(g == np.argmin(pbest))
+
+
+def _adapt(improved, stall, n_nb, w, min_nb, p, options):
+    """Step 4's kernel with the settings of a PSOOptions."""
+    low, high = options.inertia_range
+    out = _adapt_kernel(
+        improved, stall, n_nb, w, min_nb, p, options.adapt_inertia_on_stall, low, high
+    )
+    return int(out[0]), int(out[1]), float(out[2])
 
 
 def test_adapt_matlab_documentation_reading():

@@ -576,7 +576,7 @@ def _smc(args: argparse.Namespace) -> int:
     lines = [
         ("runs", f"{s.runs} of {n_runs} ({how}); {new} new games played, the rest from the db"),
         ("wins", f"{s.wins}"),
-        ("success rate", f"{s.success_rate:.4f} ({100 * s.success_rate:.2f}%)"),
+        ("success rate", f"{s.success_rate:.4f} ({rate_percent(s.success_rate, 2)}%)"),
         ("Hoeffding", f"+-{s.hoeffding_half_width:.4f} (delta = {s.delta:g})"),
         ("Clopper-Pearson", f"[{lo:.4f}, {hi:.4f}] ({100 * (1 - s.alpha):g}%)"),
         ("mean duration", f"{_fmt(s.mean_duration)} steps (over wins)"),

@@ -181,7 +181,6 @@ def hoeffding_half_width(n: int, delta: float) -> float:
     return math.sqrt(math.log(2.0 / delta) / (2.0 * n))
 
 
-# ------------------------------------------------------------- incomplete beta function
 def rate_percent(rate: float, decimals: int = 1) -> str:
     """A success rate as percentage text that never rounds a split sample to 0 or 100.
 
@@ -209,6 +208,7 @@ def rate_percent(rate: float, decimals: int = 1) -> str:
     return text
 
 
+# ------------------------------------------------------------- incomplete beta function
 def _beta_continued_fraction(a: float, b: float, x: float) -> float:
     """Continued fraction of the incomplete beta function (modified Lentz's method)."""
     tiny = 1e-300
