@@ -1,6 +1,6 @@
 """The AMPC controller (the paper's Algorithm 1) and fixed-horizon MPC.
 
-Adaptive-horizon MPC (``SPEC.md`` section 5). At step ``i`` (time ``t = i - 1``) the
+Adaptive-horizon MPC (``docs/model.md``, "AMPC"). At step ``i`` (time ``t = i - 1``) the
 controller observes the real state ``s_t`` and sets its level ``l_{i-1} = J(s_t)`` and
 threshold ``Delta_i`` (``Delta_1 = (l_0 - phi) / m``, ``Delta_{i+1} = l_i / (m - i)``).
 It then plans with PSO for ``h = 1, 2, ...``: the plan's value ``J_hat`` is the lowest
@@ -25,7 +25,8 @@ Search presets (:data:`agents.planning.PRESETS`; docs/ampc.md has the measuremen
                ``100 nvars`` iterations (no stall rule), best of 5 swarms, stop at
                ``J <= 1e-4``, polar encoding. Very slow; for fidelity and benchmarks.
 ``default``    ``paper``'s budget per swarm, but the better of one polar and one
-               Cartesian swarm per horizon (SPEC section 4, "Known pitfall").
+               Cartesian swarm per horizon (docs/model.md, "Readings where the
+               paper is ambiguous": the PSO encoding; measured in docs/ampc.md).
 =============  =====================================================================
 
 All three adapt the PSO inertia after every iteration (``adapt_inertia_on_stall``,

@@ -1,4 +1,4 @@
-"""The attackers of the V-formation games (``SPEC.md`` section 6).
+"""The attackers of the V-formation games (``docs/model.md``, "The attackers").
 
 * :class:`RemoveBirdsAttacker` — RBG: one move at ``t = 0`` that removes ``R`` birds;
 * :class:`RandomDisplacementAttacker` — RDG: ``R`` random birds per attack step,
@@ -63,7 +63,7 @@ _STRATEGIES = ("worst", "random")
 
 
 def _n_remove(spec: GameSpec) -> int:
-    return int(getattr(spec, "n_remove", None) or 1)
+    return spec.removal_count or 1
 
 
 #: Removals whose ``J`` differ by less than this (relative to ``max(1, |J|)``) tie and

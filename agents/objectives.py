@@ -1,4 +1,4 @@
-"""Compiled, batched planning objectives of the AMPC players (``SPEC.md`` sections 4-5).
+"""Compiled, batched planning objectives of the AMPC players (``docs/model.md``, "AMPC").
 
 A *plan* for horizon ``h`` is one particle of the swarm: for every planned step
 ``tau = 1..h`` and every bird still in the flock (in array order) two numbers, laid out
@@ -20,9 +20,9 @@ scored ``min over tau of J(s_tau)``; ``+inf`` when the first planned step collid
 planned state has a bird at zero speed.
 
 Attacker (:func:`attack_objective`): ``r_q = M``; the planned displacements of each step
-are first projected onto the attacker's budget exactly like
-:func:`vformation_env.games.project_displacement` (the ``R`` birds with the largest
-displacement norms, ties to the lower index, zero for the others), so the decision
+are first projected onto the attacker's budget by the rule of
+:mod:`vformation_env.attack_budget` (``keep_largest_lanes``: the ``R`` birds with the
+largest displacement norms, ties to the lower index, zero for the others), so the decision
 vector's norms *are* the bird-choice scores. The plan is rolled out with ``a = 0``
 (``v`` constant, ``x' = x + v + d``) and scored ``-min over tau of J(s_tau)``: minimising
 it maximises the *lowest* ``J`` of the planned states, i.e. the attacker looks for
@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 
 from agents.pcg64 import restore_state, state_words
 from agents.pso import CONTINUE, swarm_move, swarm_result, swarm_start, swarm_tell
+from vformation_env.attack_budget import keep_largest, keep_largest_lanes
 from vformation_env.collisions import pair_collides
 from vformation_env.config import FlockConfig
 from vformation_env.dynamics import bird_velocity_at
@@ -228,23 +229,8 @@ def _attack_kernel(
             base = 2 * tau * n_fly
             for q in range(n_fly):
                 _lane_decode(xt[base + 2 * q], xt[base + 2 * q + 1], n, bound, polar, disp, q)
-                for k in range(n):
-                    taken[q, k] = 0.0
-            # project_displacement: the n_keep largest norms (ties: lower index), rest 0
-            for _ in range(n_keep):
-                for k in range(n):
-                    pick[0, k] = -1.0
-                    pick[1, k] = -1.0
-                for q in range(n_fly):
-                    for k in range(n):
-                        cand = (taken[q, k] == 0.0) & (
-                            (pick[1, k] < 0.0) | (disp[2, q, k] > pick[0, k])
-                        )
-                        pick[0, k] = disp[2, q, k] if cand else pick[0, k]
-                        pick[1, k] = q if cand else pick[1, k]
-                for q in range(n_fly):
-                    for k in range(n):
-                        taken[q, k] = 1.0 if pick[1, k] == q else taken[q, k]
+            # the attacker's budget: the n_keep largest norms (ties: lower index), rest 0
+            keep_largest_lanes(disp[2], n, n_keep, taken, pick)
             for i in range(n_birds):
                 for k in range(n):
                     px[i, k] += vel[i, 0]
@@ -602,9 +588,11 @@ class AttackProblem(_PlanProblem):
         vec = decode_plan(x, self.radius, self.encoding)
         norm2 = np.einsum("hqk,hqk->hq", vec, vec)
         out = np.zeros((self.horizon, self.alive.size, 2))
-        n_keep = min(self.n_displaced, self.idx.size)
+        no_key = np.zeros(self.idx.size)
+        kept = np.empty(self.idx.size)
         for tau in range(self.horizon):
-            keep = np.argsort(-norm2[tau], kind="stable")[:n_keep]
+            keep_largest(np.ascontiguousarray(norm2[tau]), no_key, self.n_displaced, kept)
+            keep = kept > 0.0
             out[tau, self.idx[keep]] = vec[tau, keep]
         return out
 

@@ -1,6 +1,6 @@
 """Particle swarm optimisation with MATLAB ``particleswarm`` semantics.
 
-This module implements SPEC section 4: a bound-constrained particle swarm whose
+This module is the PSO of docs/model.md ("PSO"): a bound-constrained particle swarm whose
 update, adaptive neighbourhood, adaptive inertia and stopping rules follow MATLAB's
 ``particleswarm`` (Global Optimization Toolbox), plus the two additions of the
 authors' code: the best of ``n_swarms`` independent swarms and a final comparison with
@@ -34,7 +34,7 @@ Algorithm (one swarm of ``p`` particles over ``nvars`` variables)
      ``(best_{k - stall_iters} - best_k) / max(1, |best_k|) < func_tol``
      (two equal values, ``+inf`` included, have change 0).
 
-Where this differs from MATLAB's shipped code (SPEC section 4 is followed): ``N``
+Where this differs from MATLAB's shipped code (docs/model.md is followed): ``N``
 counts the *other* particles (MATLAB's neighbourhood size counts the particle itself);
 the stopping rules are also checked after iteration 0 (MATLAB always runs one
 iteration); the stall window compares with ``best_{k - stall_iters}`` and uses ``<``
@@ -482,7 +482,7 @@ def swarm_start(gen, words, lb, ub, init, opt):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def _adapt_kernel(improved, stall, n_nb, w, min_nb, p, on_stall, low, high):  # pragma: no cover
-    """SPEC section 4 step 4: new ``(stall counter, neighbourhood size, inertia)``."""
+    """Step 4 of the module's algorithm: new ``(stall counter, neighbourhood size, inertia)``."""
     if improved:
         stall = max(0, stall - 1)
         n_nb = min_nb

@@ -49,6 +49,8 @@ from vformation_env.players import PHASE_REMOVE, Observation, unpack_observation
 from vformation_env.spaces import (
     POS_SCALE,
     VEL_SCALE,
+    decode_accelerations,
+    decode_displacements,
     relative_observation_size,
     relative_view_kernel,
 )
@@ -198,15 +200,12 @@ def decode_acceleration(
         ``a_i = rho ||v_i|| Q^T u_i``, scaled back onto ``||a_i|| <= rho ||v_i||``;
         zero for removed birds.
     """
-    vel_a = np.asarray(vel, dtype=np.float64)
-    u = _pairs("action", action, vel_a.shape[0])
+    vel_a = np.ascontiguousarray(vel, dtype=np.float64)
+    u = np.ascontiguousarray(_pairs("action", action, vel_a.shape[0]))
     c, s = np.asarray(frame, dtype=np.float64)
-    bound = rho * np.sqrt(vel_a[:, 0] * vel_a[:, 0] + vel_a[:, 1] * vel_a[:, 1])
-    acc = _rotate_back(u, c, s) * bound[:, None]
-    acc[~np.asarray(alive, dtype=bool)] = 0.0
-    norm = np.sqrt(acc[:, 0] * acc[:, 0] + acc[:, 1] * acc[:, 1])
-    over = norm > bound
-    acc[over] *= (bound[over] / norm[over])[:, None]
+    acc = np.empty_like(u)
+    alive_a = np.ascontiguousarray(alive, dtype=bool)
+    decode_accelerations(u, vel_a, alive_a, float(c), float(s), float(rho), acc)
     return acc
 
 
@@ -248,9 +247,11 @@ def decode_displacement(action: ArrayLike, frame: ArrayLike, M: float) -> NDArra
     environments. Returns ``(B, 2)``.
     """
     u = np.asarray(action, dtype=np.float64)
-    u = _pairs("action", u, u.size // 2)
+    u = np.ascontiguousarray(_pairs("action", u, u.size // 2))
     c, s = np.asarray(frame, dtype=np.float64)
-    return _rotate_back(u, c, s) * M
+    out = np.empty_like(u)
+    decode_displacements(u, float(c), float(s), float(M), out)
+    return out
 
 
 def encode_displacement(disp: ArrayLike, frame: ArrayLike, M: float) -> NDArray[np.float32]:
@@ -443,7 +444,7 @@ class SB3Player:
         self._max_steps = spec.max_steps
         self._rho = spec.flock.rho
         self._M = spec.displacement_bound
-        self._n_remove = int(getattr(spec, "n_remove", 0) or 0)
+        self._n_remove = spec.removal_count
 
     def reset(self, seed: int | np.random.SeedSequence | None = None) -> None:
         """New game; with ``deterministic=False`` seeds torch's generator from ``seed``."""

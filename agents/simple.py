@@ -42,7 +42,7 @@ class NoAttacker(ScriptedPlayer):
     def act(self, observation: Observation) -> tuple[NDArray[Any], dict[str, Any]]:
         pos, _, alive, _, phase = unpack_observation(observation)
         if phase == PHASE_REMOVE:
-            n_remove = getattr(self.spec, "n_remove", 1)
+            n_remove = self.spec.removal_count or 1 if self.spec is not None else 1
             mask = np.zeros(alive.size, dtype=np.int8)
             mask[np.flatnonzero(alive)[-n_remove:]] = 1
             return mask, {}

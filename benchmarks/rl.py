@@ -10,7 +10,7 @@ so a busy machine affects every row alike):
   ``n_steps = 2048 / n_envs``, minibatch 256, 10 epochs; one torch thread) on
   ``vformation/RemoveBirds-v0`` through each usable SB3 vector env (``dummy``:
   SB3's DummyVecEnv; ``sync``: Gymnasium's SyncVectorEnv through
-  :class:`train.common.GymnasiumVecEnv`; ``vector``: the id's own vector env, when
+  :class:`train.vec_env.GymnasiumVecEnv`; ``vector``: the id's own vector env, when
   its autoreset mode allows) next to Gymnasium's ``Pendulum-v1`` in a DummyVecEnv.
   Target: the controller env at >= 80 % of Pendulum's rate.
 * Environment steps/s alone (random actions) for the same vector envs, and the raw
@@ -39,7 +39,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import vformation_env  # noqa: F401
 from agents.sb3 import SB3Player
-from train.common import TrainConfig, algo_defaults, make_vec_env, train
+from train.config import TrainConfig, algo_defaults
+from train.training import train
+from train.vec_env import make_vec_env
 from vformation.registry import make_player
 from vformation_env.games import Game, make_game_spec
 from vformation_env.match import observe

@@ -41,7 +41,7 @@ from vformation.experiments import (  # noqa: E402
     play_experiment,
     run_experiment,
 )
-from vformation.smc import Store, Summary  # noqa: E402
+from vformation.smc import RunOptions, Store, Summary  # noqa: E402
 
 TARGET_HOURS = 2.0
 
@@ -63,7 +63,9 @@ class Timing:
 def _time(exp: Experiment, games: int, seed: int, workers: int, folder: str, tag: str) -> Timing:
     db = os.path.join(folder, f"{tag}.sqlite")
     start = time.perf_counter()
-    summary = run_experiment(exp, games, seed, db, workers=workers, progress=False)
+    summary = run_experiment(
+        exp, games, seed, db, options=RunOptions(workers=workers, progress=False)
+    )
     elapsed = time.perf_counter() - start
     with Store(db) as store:
         runs = store.runs(summary.config_id)

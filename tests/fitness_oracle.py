@@ -1,4 +1,4 @@
-"""A plain NumPy implementation of J written straight from SPEC section 2.
+"""A plain NumPy implementation of J written straight from docs/model.md, "Fitness".
 
 The test oracle for the compiled kernel (and the baseline of benchmarks/fitness.py).
 No shortcuts: every pair, every exp and erf is computed.

@@ -366,6 +366,30 @@ def test_presets_have_the_documented_budgets():
     assert isinstance(get_preset(SearchPreset(name="x")), SearchPreset)
 
 
+@pytest.mark.parametrize(("bird", "seed"), [(2, 3), (3, 0)])
+def test_ampc_rebuilds_the_v_after_an_inner_bird_is_removed(bird, seed):
+    """The headline, fast: a bird that is no wing tip leaves a gap that AMPC closes.
+
+    Table 1's budget (``m = 40``, ``h_max = 5``, the default search). These two seeds
+    converge in 6 and 4 steps (about 1 s and 2.5 s on one core); any win within the
+    budget passes, so a change to the search that keeps AMPC working keeps the test.
+    """
+    spec = RemoveBirdsGame(removed=(bird,), m=40)
+    states = []
+    rec = play_match(
+        spec, AMPCController(spec), seed=seed,
+        on_step=lambda outcome, c, a: states.append(outcome.state),
+    )  # fmt: skip
+    assert rec.J[0] > 0.5  # the gap: far from a V (doing nothing stays at J ~ 1)
+    assert rec.won and rec.convergence_step == rec.steps <= spec.m
+    assert rec.removed == [bird - 1] and len(states) == rec.steps
+    last = states[-1]
+    assert last.alive.sum() == 6 and not last.alive[bird - 1]
+    # the V is one by the model's own J, recomputed from the state reached
+    assert vf.fitness(last.pos, last.vel, last.alive).J == rec.final_J < CFG.phi
+    assert max(rec.horizons) > 1  # the horizon adapted: one step ahead was not enough
+
+
 # --------------------------------------------------------------------------- slow games
 
 

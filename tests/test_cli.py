@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-import vformation.experiments as experiments
+import vformation.experiments.game as experiments
 from vformation.cli import COMMANDS, build_parser, main
 from vformation.smc import Store
 
@@ -233,11 +233,17 @@ def test_reproduce_resumes_a_stopped_run(capsys, tmp_path, monkeypatch):
     "argv, message",
     [
         (["play", "--game", "chess"], "invalid choice: 'chess'"),
-        (["play", "--remove", "9", "--controller", "zero"], "removed must be an integer in [1, 7]"),
+        (
+            ["play", "--remove", "9", "--controller", "zero"],
+            "--remove: bird 9 is not in the flock (birds are numbered 1..7)",
+        ),
         (["play", "--remove", "x"], "must be a bird number"),
         (["smc", "--runs", "0"], "must be an integer >= 1"),
         (["smc", "--runs", "5", "--eps", "0.1"], "not allowed with argument"),
-        (["smc", *COIN, "--sprt", "0.5", "--indiff", "0.6", "--runs", "3"], "indiff must be in"),
+        (
+            ["smc", *COIN, "--sprt", "0.5", "--indiff", "1", "--runs", "3"],
+            "argument --indiff: must be a number in (0, 1)",
+        ),
         (["play", "--controller", "zero", "--preset", "paper"], "does not accept the options"),
         (["play", "--controller", "magic"], "controller must be one of"),
         (["play", "--preset", "fastest", "--remove", "1"], "preset must be one of"),

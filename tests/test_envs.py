@@ -3,11 +3,12 @@ observations and actions, episode ends, rewards, errors and the vector environme
 
 from __future__ import annotations
 
-import importlib.util
+import ast
 import math
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +17,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 import vformation_env as vf
-from vformation_env.env_core import FlockBatch, build_game, child_seed, draw_start_states
+from vformation_env.engine import FlockBatch, build_game, child_seed, draw_start_states
 from vformation_env.games import Game, make_game_spec, random_displacement
 from vformation_env.match import match_seeds, play_match
 from vformation_env.players import (
@@ -235,13 +236,6 @@ def test_check_env_on_registered_ids_with_scripted_test_players(env_id):
 
 @pytest.mark.parametrize("env_id", sorted(ENV_IDS))
 def test_check_env_on_registered_ids_with_default_opponents(env_id):
-    needs = {
-        "vformation/RandomDisplacement-v0": "agents.attackers",
-        "vformation/AMPCAttack-v0": "agents.attackers",
-        "vformation/AttackAMPC-v0": "agents.ampc",
-    }
-    if env_id in needs and importlib.util.find_spec(needs[env_id]) is None:
-        pytest.skip(f"{needs[env_id]} is not written yet")
     kwargs = {"attack_steps": 2, "recovery_steps": 2} if "AMPC" in env_id else {}
     env = _make_registered(env_id, **kwargs)
     _quiet(check_env, env.unwrapped)
@@ -258,9 +252,58 @@ def test_check_env_on_every_game_and_mode():
 
 
 def test_import_does_not_import_agents():
-    code = "import sys, vformation_env; print('agents' in sys.modules)"
+    # the ids' entry points are strings into vformation.envs, resolved at gym.make:
+    # importing the model and its environments loads no player and no upper layer
+    code = (
+        "import sys, vformation_env; "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'agents', 'vformation', 'train'}))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "[]"
+    assert all(entry.startswith("vformation.envs:") for entry, _ in ENV_IDS.values())
+
+
+def _imported_packages(path):
+    """The top-level packages a module imports anywhere (its functions included)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found.add(node.module.split(".")[0])
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "import_module":
+            if node.args and isinstance(node.args[0], ast.Constant):
+                found.add(str(node.args[0].value).split(".")[0])
+    return found
+
+
+def test_the_layers_import_downwards_only():
+    # vformation_env <- agents <- vformation <- train: train adds its command to the
+    # CLI through an entry point, so no module of vformation imports train
+    root = Path(__file__).resolve().parents[1]
+    above = {"vformation_env": {"agents", "vformation", "train"}, "vformation": {"train"}}
+    for package, forbidden in above.items():
+        files = sorted((root / package).rglob("*.py"))
+        assert files
+        for path in files:
+            bad = _imported_packages(path) & forbidden
+            assert not bad, f"{path.relative_to(root)} imports {sorted(bad)}"
+    assert "train" in _imported_packages(root / "train" / "cli.py")  # the walk finds imports
+
+
+def test_train_commands_come_from_the_entry_point():
+    from importlib.metadata import entry_points
+
+    from vformation.cli import COMMAND_ENTRY_POINTS, COMMANDS, build_parser
+
+    names = {ep.name: ep.value for ep in entry_points(group=COMMAND_ENTRY_POINTS)}
+    assert names.get("train") == "train.cli:add_train_command"
+    assert not any(add.__module__.startswith("train") for add in COMMANDS)
+    parser = build_parser()
+    for side in ("controller", "attacker", "selfplay"):
+        args = parser.parse_args(["train", side, "--out", "runs/x"])
+        assert args.command == "train" and args.train_command == side and callable(args.handler)
 
 
 def test_registered_opponents_by_name_and_instance():
@@ -283,8 +326,6 @@ def test_registered_opponents_by_name_and_instance():
 
 
 def test_attack_ampc_fast_controller():
-    if importlib.util.find_spec("agents.ampc") is None:
-        pytest.skip("agents.ampc is not written yet")
     env = _make_registered("vformation/AttackAMPC-v0", fast=True)
     assert env.unwrapped.controller.h_max == 2
     with pytest.raises(ValueError, match="fast=True"):
@@ -361,8 +402,6 @@ def test_attacker_env_reproduces_play_match():
 
 
 def test_ampc_controller_through_the_env_reproduces_play_match():
-    if importlib.util.find_spec("agents.ampc") is None:
-        pytest.skip("agents.ampc is not written yet")
     from vformation.registry import make_player
 
     spec = make_game_spec("rdg", attack_steps=3, recovery_steps=2)
@@ -821,3 +860,58 @@ def test_env_displacement_of_the_step_is_the_one_play_match_applied():
     for want in applied:
         obs, *_ = env.step(agent.act(obs)[0])
         np.testing.assert_array_equal(env._batch.disp[0], want)
+
+
+# ------------------------------------------------------- parallel and serial engines
+def test_parallel_advance_equals_the_serial_advance():
+    # FlockBatch(parallel=True) runs the compiled step on numba's threads
+    # (engine.kernel.advance_parallel); it must give the serial path's games bit for bit:
+    # states, rewards, outcomes, collisions, applied displacements and relative views
+    spec, options = build_game(
+        "rdg", M=0.8, R=2, attack_steps=2, recovery_steps=4, obs_mode="relative",
+        action_mode="raw",
+    )  # fmt: skip
+    rng = np.random.default_rng(11)
+    n = 8
+    pos = np.empty((n, 7, 2))
+    vel = np.empty((n, 7, 2))
+    kick = np.zeros((n, 7, 2))
+    for k in range(4):  # a V with one bird off the common velocity: won once corrected
+        pos[k], vel[k] = vf.ideal_v(heading=0.3 * k, speed=0.8, origin=(5.0 * k, 0.0))
+        kick[k, k + 1] = [0.3, -0.2]
+        vel[k] += kick[k]
+    for k in range(4, n):  # random flocks shaken by the attacker: lost at the budget
+        pos[k], vel[k] = vf.random_flock(rng=rng)
+    alive = np.ones((n, 7), dtype=bool)
+    alive[5, 2] = False
+    # world-frame accelerations (a scripted controller), heading-frame displacements
+    sides = {"controller_agent": False, "attacker_agent": True}
+    serial = FlockBatch(spec, options, n, **sides, parallel=False)
+    par = FlockBatch(spec, options, n, **sides, parallel=True)
+    for batch in (serial, par):
+        batch.start(np.arange(n), pos, vel, alive)
+
+    def same():
+        for name in ("pos", "vel", "alive", "ints", "floats", "rel", "disp", "pending"):
+            np.testing.assert_array_equal(getattr(par, name), getattr(serial, name), name)
+        np.testing.assert_array_equal(par.terminated, serial.terminated)
+        np.testing.assert_array_equal(par.truncated, serial.truncated)
+
+    same()
+    done = np.zeros(n, dtype=bool)
+    for t in range(spec.max_steps + 1):  # + 1: flock 6 sits out one step
+        acc = np.ascontiguousarray(rng.normal(0, 0.15, (n, 7, 2)))
+        acc[:4] = -kick[:4] if t == 0 else 0.0
+        disp = np.ascontiguousarray(rng.normal(0, 1.0, (n, 7, 2)))
+        disp[:4] = 0.0
+        active = ~done
+        if t == 1:
+            active[6] = False  # a flock left out of one step (as while it is reset)
+        for batch in (serial, par):
+            batch.advance(acc, disp, active)
+        same()
+        done |= serial.terminated | serial.truncated
+    assert done.all()
+    outcomes = serial.clock[:, 1]
+    assert set(outcomes[:4].tolist()) == {1} and 1 not in outcomes[4:].tolist()
+    assert serial.clock[:, 3].sum() > 0  # some collisions were counted (and compared)

@@ -20,8 +20,15 @@ from vformation.experiments import (
     reproduce,
     verdict,
 )
-from vformation.smc import RunRecord, Store, clopper_pearson, config_id, game_seed_sequence
-from vformation.smc.store import canonical_json
+from vformation.smc import (
+    RunOptions,
+    RunRecord,
+    Store,
+    clopper_pearson,
+    config_id,
+    game_seed_sequence,
+)
+from vformation.smc.records import canonical_json
 from vformation_env.games import Game
 from vformation_env.match import match_seeds, play_match
 
@@ -221,7 +228,6 @@ def test_record_from_game_matches_play_match():
 
 
 def test_tiny_ampc_games_are_reproducible():
-    pytest.importorskip("agents.ampc")
     exp = Experiment(
         "rbg",
         {"removed": [2], "m": 3},
@@ -234,38 +240,40 @@ def test_tiny_ampc_games_are_reproducible():
 
 
 # ------------------------------------------------------------------------ the tables
-SPEC_TABLES = {
+#: The paper's Tables 1-3 (docs/reproduction.md), with the labels the tables print,
+#: written out here rather than rebuilt with the code's own expression.
+PAPER_TABLES = {
     "table1": [
-        ((4,), 99.9, 12.75, 3.64),
-        ((3,), 99.8, 18.98, 4.25),
-        ((2,), 100.0, 10.82, 3.45),
+        ((4,), "bird 4", 99.9, 12.75, 3.64),
+        ((3,), "bird 3", 99.8, 18.98, 4.25),
+        ((2,), "bird 2", 100.0, 10.82, 3.45),
     ],
     "table2": [
-        ((2, 3), 0.8, 25.18, 4.30),
-        ((2, 4), 83.1, 11.11, 2.94),
-        ((2, 5), 80.3, 9.59, 2.83),
-        ((2, 6), 98.6, 7.02, 2.27),
-        ((3, 4), 2.0, 22.86, 4.30),
-        ((3, 5), 92.8, 11.8, 3.43),
+        ((2, 3), "birds 2, 3", 0.8, 25.18, 4.30),
+        ((2, 4), "birds 2, 4", 83.1, 11.11, 2.94),
+        ((2, 5), "birds 2, 5", 80.3, 9.59, 2.83),
+        ((2, 6), "birds 2, 6", 98.6, 7.02, 2.27),
+        ((3, 4), "birds 3, 4", 2.0, 22.86, 4.30),
+        ((3, 5), "birds 3, 5", 92.8, 11.8, 3.43),
     ],
     "table3": [
-        ("random_displacement", 0.50, 99.9, 3.33, 1.07),
-        ("random_displacement", 0.75, 97.9, 3.61, 1.11),
-        ("random_displacement", 1.00, 92.3, 4.14, 1.18),
-        ("ampc_attack", 0.50, 97.5, 4.29, 1.09),
-        ("ampc_attack", 0.75, 63.4, 5.17, 1.23),
-        ("ampc_attack", 1.00, 20.0, 7.30, 1.47),
+        ("random_displacement", 0.50, "RDG M=0.50", 99.9, 3.33, 1.07),
+        ("random_displacement", 0.75, "RDG M=0.75", 97.9, 3.61, 1.11),
+        ("random_displacement", 1.00, "RDG M=1.00", 92.3, 4.14, 1.18),
+        ("ampc_attack", 0.50, "AMPC M=0.50", 97.5, 4.29, 1.09),
+        ("ampc_attack", 0.75, "AMPC M=0.75", 63.4, 5.17, 1.23),
+        ("ampc_attack", 1.00, "AMPC M=1.00", 20.0, 7.30, 1.47),
     ],
 }
 
 
 @pytest.mark.parametrize("name, m", [("table1", 40), ("table2", 30)])
-def test_rbg_tables_match_the_spec(name, m):
+def test_rbg_tables_match_the_paper(name, m):
     table = TABLES[name]
     assert table.paper_runs == PAPER_RUNS == 2000
-    assert len(table.rows) == len(SPEC_TABLES[name])
-    for row, (removed, success, duration, horizon) in zip(
-        table.rows, SPEC_TABLES[name], strict=True
+    assert len(table.rows) == len(PAPER_TABLES[name])
+    for row, (removed, label, success, duration, horizon) in zip(
+        table.rows, PAPER_TABLES[name], strict=True
     ):
         exp = row.experiment
         assert exp.game == "remove_birds" and exp.spec.removed == removed and exp.spec.m == m
@@ -273,15 +281,14 @@ def test_rbg_tables_match_the_spec(name, m):
         assert exp.controller == "ampc" and exp.controller_options["h_max"] == 5
         assert dict(exp.flock) == {} and exp.attacker == "none"
         assert row.paper == PaperRow(success, duration, horizon)
-        assert row.label == ("bird " if len(removed) == 1 else "birds ") + ", ".join(
-            map(str, removed)
-        )
+        assert row.label == label
 
 
-def test_table3_matches_the_spec():
+def test_table3_matches_the_paper():
     table = TABLES["table3"]
-    for row, (game, M, success, duration, horizon) in zip(
-        table.rows, SPEC_TABLES["table3"], strict=True
+    assert len(table.rows) == len(PAPER_TABLES["table3"])
+    for row, (game, M, label, success, duration, horizon) in zip(
+        table.rows, PAPER_TABLES["table3"], strict=True
     ):
         exp = row.experiment
         assert exp.game == game and exp.spec.M == M and exp.spec.R == 1
@@ -289,6 +296,7 @@ def test_table3_matches_the_spec():
         assert exp.spec.max_steps == 40 and exp.controller_options["h_max"] == 5
         assert exp.attacker == ("random" if game == "random_displacement" else "ampc")
         assert row.paper == PaperRow(success, duration, horizon)
+        assert row.label == label
 
 
 def test_resources_rows():
@@ -343,7 +351,8 @@ def test_verdict_uses_the_table_sample_size():
 # ------------------------------------------------------------------------- reproduce
 def test_reproduce_with_a_cheap_controller(tmp_path):
     db = tmp_path / "sub" / "t.sqlite"
-    results = reproduce("table1", runs=3, master_seed=2, db=db, workers=1, progress=False,
+    options = RunOptions(workers=1, progress=False)
+    results = reproduce("table1", runs=3, master_seed=2, db=db, options=options,
                         controller="zero")  # fmt: skip
     assert [r.label for r in results] == ["bird 4", "bird 3", "bird 2"]
     for r in results:
@@ -355,7 +364,7 @@ def test_reproduce_with_a_cheap_controller(tmp_path):
         json.dumps(row, allow_nan=False)
     with Store(db) as store:
         assert sorted(store.configs().values()) == ["bird 2", "bird 3", "bird 4"]
-    again = reproduce("table1", runs=3, master_seed=2, db=db, workers=1, progress=False,
+    again = reproduce("table1", runs=3, master_seed=2, db=db, options=options,
                       controller="zero", rows=["bird 3"])  # fmt: skip
     assert again[0].summary == results[1].summary
 

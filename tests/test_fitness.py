@@ -201,10 +201,14 @@ def _states(rng: np.random.Generator, n: int, n_birds: int, kind: str):
     return pos, vel
 
 
-@pytest.mark.parametrize("kind", ["uniform", "clustered", "near_v", "axis_aligned"])
+_KINDS = ["uniform", "clustered", "near_v", "axis_aligned"]
+
+
+@pytest.mark.parametrize("kind", _KINDS)
 @pytest.mark.parametrize("n_birds", [2, 3, 7, 15])
 def test_kernel_matches_numpy_oracle(kind, n_birds):
-    rng = np.random.default_rng(hash((kind, n_birds)) % 2**32)
+    # a seed fixed by the case (str hashes are salted per process: not reproducible)
+    rng = np.random.default_rng([_KINDS.index(kind), n_birds])
     pos, vel = _states(rng, 1500, n_birds, kind)
     got = vf.fitness(pos, vel)
     want = oracle_fitness(pos, vel)
@@ -251,8 +255,9 @@ def test_batch_shapes_and_broadcast_mask():
 
 
 def test_removing_a_bird_leaves_j_about_one():
-    # SPEC 4: "do nothing" scores J ~ 1 after a removal: two birds lose their upwash
-    # (or, for the leader, birds 3 and 5 become two leaders), so UB = 2
+    # docs/model.md, the PSO encoding: "do nothing" scores J ~ 1 after a removal: two
+    # birds lose their upwash (or, for the leader, birds 3 and 5 become two leaders),
+    # so UB = 2
     pos, vel = vf.ideal_v(7)
     for removed in (1, 2, 3):
         alive = np.ones(7, bool)
@@ -286,6 +291,14 @@ def test_bad_input_raises_clear_value_error(pos, vel, alive, match):
 
 
 def test_zero_speed_of_removed_bird_is_fine():
+    # a removed bird takes no part: its zero speed is no error, and J is that of the
+    # two birds left (whatever the removed bird's position and velocity)
     pos = np.arange(6.0).reshape(3, 2) * 3
     vel = np.array([[1.0, 0.0], [0.0, 0.0], [1.0, 1.0]])
-    vf.fitness(pos, vel, np.array([True, False, True]))
+    got = vf.fitness(pos, vel, np.array([True, False, True]))
+    want = vf.fitness(pos[[0, 2]], vel[[0, 2]])
+    oracle = oracle_fitness(pos[None, [0, 2]], vel[None, [0, 2]])
+    for name, a, b, c in zip(("J", "vm", "cv", "ub"), got, want, oracle, strict=True):
+        assert np.isfinite(a) and a == b, name
+        np.testing.assert_allclose(a, c[0], rtol=1e-9, atol=1e-13, err_msg=name)
+    assert got.J > 0.1  # not a V: the test does not pass by a zero everywhere

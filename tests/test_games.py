@@ -366,3 +366,47 @@ def test_j_history_matches_the_fitness_of_the_states():
     for j_val, state in zip(record.J[1:], states, strict=True):
         assert j_val == float(state.fitness(spec.flock).J)
     assert math.isfinite(record.final_J)
+
+
+# ---------------------------------------------------------------- the engine vs NumPy
+def _numpy_projection(disp, alive, n_displaced, bound):
+    """An independent NumPy reading of the budget rule (the oracle of attack_budget)."""
+    d = np.where(alive[:, None], np.asarray(disp, dtype=np.float64), 0.0)
+    norm = np.linalg.norm(d, axis=1)
+    keep = np.zeros(alive.shape, dtype=bool)
+    order = np.argsort(-norm, kind="stable")[:n_displaced]
+    keep[order] = norm[order] > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(norm > bound, bound / norm, 1.0)
+    return np.where(keep[:, None], d * scale[:, None], 0.0)
+
+
+@pytest.mark.parametrize("n_displaced", [1, 2, 7])
+def test_project_displacement_is_the_numpy_rule(n_displaced):
+    rng = np.random.default_rng(n_displaced)
+    for _ in range(50):
+        disp = rng.normal(size=(7, 2)) * rng.choice([0.1, 1.0])
+        disp[rng.integers(7)] = disp[rng.integers(7)]  # a tie now and then
+        alive = rng.random(7) > 0.2
+        got = project_displacement(disp, alive, n_displaced, 0.5)
+        assert np.array_equal(got, _numpy_projection(disp, alive, n_displaced, 0.5))
+
+
+@pytest.mark.parametrize("game", ["rdg", "rbg", "reach"])
+def test_game_steps_as_the_numpy_model(game):
+    # Game steps through the compiled engine; the NumPy model (FlockState.step:
+    # dynamics.step, collisions.count_collisions; fitness) is the independent oracle
+    spec = make_game_spec(game)
+    rng = np.random.default_rng(3)
+    g = Game(spec)
+    state = g.reset(rng)
+    while not g.done:
+        acc = rng.normal(size=(7, 2)) * 0.3
+        disp = rng.normal(size=(7, 2)) * 0.4
+        out = g.step(acc, disp)
+        want, hits = state.step(acc, out.displacement, spec.flock)
+        assert np.array_equal(out.state.pos, want.pos)
+        assert np.array_equal(out.state.vel, want.vel)
+        assert out.collisions == hits
+        assert out.J == float(want.fitness(spec.flock).J)
+        state = want

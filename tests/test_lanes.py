@@ -14,6 +14,7 @@ from tests.fitness_oracle import oracle_fitness
 from vformation_env import lanes
 from vformation_env.config import FlockConfig
 from vformation_env.fitness import _fitness_kernel, fitness_unchecked, state_fitness
+from vformation_env.wash import wash
 
 
 @numba.njit
@@ -171,3 +172,44 @@ def test_flocks_of_fewer_than_three_birds(n_alive):
         rtol=1e-12,
         atol=1e-13,
     )
+
+
+def test_lane_wash_is_the_twin_of_the_scalar_wash_term():
+    """The lane kernel's vectorised wash equals :func:`vformation_env.wash.wash` pair
+    by pair, across the upwash bump, the downwash trough and their edges (two-bird
+    flocks: ``UB = 2 - min(up_01, 1) - min(up_10, 1)``)."""
+    c = FlockConfig()
+    lat_up, lat_down = 2.0 * c.w - c.lam, c.w - c.lam
+    ahead = np.concatenate([np.linspace(-1.0, 6.0, 71), [0.0, c.d0, 1e-300]])
+    lat = np.concatenate(
+        [np.linspace(0.0, 6.0, 61), [lat_down, np.nextafter(lat_down, 0.0), lat_up]]
+    )
+    # z = 8 sqrt(2) (lat - lat_down) at the erf saturation edge, +-6
+    lat = np.concatenate([lat, lat_down + np.array([6.0, -6.0]) / (8.0 * math.sqrt(2.0))])
+    lat = lat[lat >= 0.0]
+    a, b = (x.ravel() for x in np.meshgrid(ahead, lat))
+    n = a.size
+    rng = np.random.default_rng(7)
+    turn = rng.uniform(-0.6, 0.6, n)  # bird 1's heading: cos(v_0, v_1) != 1
+    pos = np.zeros((n, 2, 2))
+    pos[:, 1, 0], pos[:, 1, 1] = a, b
+    vel = np.zeros((n, 2, 2))
+    vel[:, 0, 0] = 0.7
+    vel[:, 1, 0], vel[:, 1, 1] = 0.7 * np.cos(turn), 0.7 * np.sin(turn)
+    alive = np.ones((n, 2), dtype=bool)
+    got = fitness_unchecked(pos, vel, alive)[:, 3]  # the lane kernel (one shared mask)
+
+    u = vel / np.hypot(vel[..., 0], vel[..., 1])[..., None]
+    want = np.empty(n)
+    for k in range(n):
+        um = 0.0
+        for i, j in ((0, 1), (1, 0)):
+            rx, ry = pos[k, j] - pos[k, i]
+            ah = u[k, i, 0] * rx + u[k, i, 1] * ry + 0.0
+            lt = abs(u[k, i, 0] * ry - u[k, i, 1] * rx)
+            cos_ij = u[k, i, 0] * u[k, j, 0] + u[k, i, 1] * u[k, j, 1]
+            term = wash(ah, lt, cos_ij, lat_up, lat_down, c.d0) if ah >= 0.0 else 0.0
+            um += min(term, 1.0)
+        want[k] = 2.0 - um
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=2e-15)
+    assert np.ptp(want) > 1.0  # the grid spans the bump and the trough

@@ -65,14 +65,14 @@ def test_closest_approach_crossing_segments():
     nxt = np.array([[1.0, 0.0], [0.0, 1.0]])
     d = vf.closest_approach(pos, nxt)
     assert d[0, 1] == pytest.approx(0.0, abs=1e-15) and d[1, 0] == d[0, 1]
-    # same paths, one of them a step behind in time: closest approach sqrt(2)... at s = 0.5
+    # bird 2 stops at the crossing: |(-1 + 2s, 0) - (0, -1 + s)|^2 = 5 s^2 - 6 s + 2 is
+    # least at s = 0.6, where the distance is sqrt(0.2) (neither endpoint: 1 and 1)
     nxt2 = np.array([[1.0, 0.0], [0.0, 0.0]])
     d2 = vf.closest_approach(pos, nxt2)
-    s = 0.8  # minimise |(-1+2s, 0) - (0, -1+s)|^2 -> s = 0.6; check against brute force
+    assert d2[0, 1] == pytest.approx(math.sqrt(0.2), abs=1e-12)
     grid = np.linspace(0, 1, 100001)
     brute = np.min(np.hypot(-1 + 2 * grid, 1 - grid))
     assert d2[0, 1] == pytest.approx(brute, abs=1e-9)
-    assert s > 0
 
 
 def test_collision_rule_strict_and_already_close_pairs():

@@ -1,4 +1,4 @@
-"""Tests of agents.pso: MATLAB ``particleswarm`` semantics (SPEC section 4)."""
+"""Tests of agents.pso: MATLAB ``particleswarm`` semantics (docs/model.md, "PSO")."""
 
 from __future__ import annotations
 

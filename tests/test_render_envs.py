@@ -25,7 +25,7 @@ from PIL import Image  # noqa: E402
 import vformation_env as vf  # noqa: E402
 from vformation.cli import main  # noqa: E402
 from vformation.experiments import Experiment, reproduce, run_experiment  # noqa: E402
-from vformation.smc import Store  # noqa: E402
+from vformation.smc import RunOptions, Store  # noqa: E402
 from vformation_env import rendering  # noqa: E402
 from vformation_env.animation import save_animation  # noqa: E402
 from vformation_env.players import ScriptedPlayer, unpack_observation  # noqa: E402
@@ -262,6 +262,28 @@ def test_gif_of_an_n_step_episode_has_n_plus_1_frames(tmp_path):
         assert gif.size == DEFAULT_SIZE
 
 
+def test_record_video_writes_an_mp4_of_a_registered_env(tmp_path):
+    # gymnasium's RecordVideo needs moviepy (the [render] extra); it encodes with the
+    # ffmpeg binary of imageio-ffmpeg
+    pytest.importorskip("moviepy")
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    from gymnasium.wrappers import RecordVideo
+
+    n = 3
+    env = gym.make("vformation/Reach-v0", m=n, render_mode="rgb_array")
+    env = RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda episode: True)
+    env.reset(seed=0)
+    done, steps = False, 0
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.zeros(env.action_space.shape, np.float32))
+        done, steps = terminated or truncated, steps + 1
+    env.close()
+    videos = sorted((tmp_path / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == ["rl-video-episode-0.mp4"] and steps == n
+    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(videos[0]))
+    assert frames == n + 1  # the reset frame and one per step
+
+
 # ----------------------------------------------------------------------- laziness
 class _Forbidden:
     def __init__(self, *args, **kwargs):
@@ -406,16 +428,18 @@ def store_path(tmp_path_factory):
     """A small store: Table 1 with the zero controller, a coin-flip RDG, a cheap AMPC game."""
     path = tmp_path_factory.mktemp("smc") / "vformation.sqlite"
     with Store(path) as store:
-        reproduce("table1", 4, 0, store, workers=1, progress=False, controller="zero")
+        reproduce(
+            "table1", 4, 0, store, options=RunOptions(workers=1, progress=False), controller="zero"
+        )
         coin = Experiment(
             "rdg", {"M": 0.1, "attack_steps": 2, "recovery_steps": 2}, controller="zero"
         )
-        run_experiment(coin, 8, 0, store, workers=1, progress=False)
+        run_experiment(coin, 8, 0, store, options=RunOptions(workers=1, progress=False))
         ampc = Experiment(
             "rbg", {"removed": [2], "m": 3}, controller="ampc", controller_options=CHEAP_AMPC,
             label="cheap ampc",
         )  # fmt: skip
-        run_experiment(ampc, 1, 0, store, workers=1, progress=False)
+        run_experiment(ampc, 1, 0, store, options=RunOptions(workers=1, progress=False))
     return path
 
 

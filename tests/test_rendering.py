@@ -46,7 +46,7 @@ def _pixel(frame, view, point):
 
 # ----------------------------------------------------------------------------- field
 def _oracle_field(g, pos, vel, u, w=1.0, d0=1.0, lam=0.5 - math.pi / 8):
-    """SPEC section 2's up_ij summed for a virtual bird at g with heading u (scalar loops)."""
+    """The up_ij of docs/model.md ("Fitness") for a virtual bird at g, heading u (loops)."""
     perp = np.array([-u[1], u[0]])
     total = 0.0
     for xj, vj in zip(pos, vel, strict=True):
@@ -276,10 +276,10 @@ def test_window_shows_frames_when_a_backend_is_interactive(monkeypatch):
     mpl.use("Agg")
     import matplotlib.pyplot as plt
 
-    import vformation_env.rendering as rendering
+    import vformation_env.rendering.window as window
 
     # pretend Agg can open a window: the code path of a desktop session, headless
-    monkeypatch.setattr(rendering, "_interactive_backend", lambda backend: True)
+    monkeypatch.setattr(window, "_interactive_backend", lambda backend: True)
     pos, vel = vf.ideal_v(3)
     r = FlockRenderer(SMALL, fps=1000)
     first = r.draw(pos, vel)

@@ -28,17 +28,14 @@ from agents.sb3 import (  # noqa: E402
     world_flock,
 )
 from agents.simple import ZeroController  # noqa: E402
-from train.common import (  # noqa: E402
-    GymnasiumVecEnv,
-    LogJReward,
-    TrainConfig,
-    make_env,
-    make_vec_env,
-    train,
-)
-from train.selfplay import TwoPlayerVecEnv, selfplay  # noqa: E402
+from train.config import TrainConfig  # noqa: E402
+from train.selfplay import selfplay  # noqa: E402
+from train.training import train  # noqa: E402
+from train.vec_env import GymnasiumVecEnv, TwoPlayerVecEnv, make_env, make_vec_env  # noqa: E402
+from train.wrappers import LogJReward  # noqa: E402
 from vformation.experiments import Experiment, run_experiment  # noqa: E402
 from vformation.registry import make_player  # noqa: E402
+from vformation.smc import RunOptions, Store, game_seed_sequence  # noqa: E402
 from vformation_env.config import FlockConfig  # noqa: E402
 from vformation_env.games import make_game_spec  # noqa: E402
 from vformation_env.gym_envs import AttackerEnv, ControllerEnv  # noqa: E402
@@ -220,8 +217,9 @@ def test_next_step_vector_env_is_refused():
         GymnasiumVecEnv(venv)
     with pytest.raises(ValueError, match="NEXT_STEP"):
         make_vec_env("vformation/RemoveBirds-v0", {}, 2, "vector")
+    # "auto" falls back to the in-process DummyVecEnv for such a vector environment
     auto, kind = make_vec_env("vformation/RemoveBirds-v0", {}, 2, "auto")
-    assert kind in ("dummy", "vector") and auto.num_envs == 2
+    assert kind == "dummy" and isinstance(auto.venv, DummyVecEnv) and auto.num_envs == 2
 
 
 def test_log_j_reward_keeps_the_bonus_and_telescopes():
@@ -388,8 +386,19 @@ def test_sb3_player_stochastic_is_seeded(rbg_model):
 def test_smc_harness_evaluates_an_sb3_controller(rbg_model, tmp_path):
     out, _ = rbg_model
     exp = Experiment("rbg", {"removed": [2]}, controller=f"sb3:{out / 'model.zip'}")
-    summary = run_experiment(exp, 4, 0, tmp_path / "smc.sqlite", workers=1, progress=False)
-    assert summary.runs == 4 and 0 <= summary.wins <= 4
+    summary = run_experiment(
+        exp, 4, 0, tmp_path / "smc.sqlite", options=RunOptions(workers=1, progress=False)
+    )
+    # the same four games played by hand: game i draws from game_seed_sequence(0, i)
+    spec = make_game_spec("rbg", removed=(2,))
+    player = SB3Player(out / "model.zip", spec)
+    games = [play_match(spec, player, seed=game_seed_sequence(0, i)) for i in range(4)]
+    assert summary.runs == 4 and summary.wins == sum(g.won for g in games)
+    with Store(tmp_path / "smc.sqlite") as store:
+        stored = sorted(store.runs(summary.config_id), key=lambda r: r.game_index)
+    assert [(r.won, r.steps, r.final_J) for r in stored] == [
+        (g.won, g.steps, pytest.approx(g.final_J, rel=1e-12)) for g in games
+    ]
 
 
 def test_a_retrained_model_is_another_experiment(rbg_model, tmp_path):

@@ -15,6 +15,7 @@ import pytest
 
 from vformation.smc import (
     SPRT,
+    RunOptions,
     RunRecord,
     Store,
     StoreError,
@@ -23,7 +24,7 @@ from vformation.smc import (
     sprt_decide,
     summarize,
 )
-from vformation.smc import runner as runner_module
+from vformation.smc.progress import Progress
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -114,8 +115,17 @@ def test_summarize_counts_and_means_over_wins():
 # ---------------------------------------------------------------- run_smc, locally
 def test_same_seed_same_summary_with_one_and_two_workers(tmp_path, capsys):
     config = {"p": 0.7}
-    one = run_smc(bernoulli_game, config, 24, 9, tmp_path / "a.sqlite", progress=False)
-    two = run_smc(bernoulli_game, config, 24, 9, tmp_path / "b.sqlite", workers=2, progress=False)
+    one = run_smc(
+        bernoulli_game, config, 24, 9, tmp_path / "a.sqlite", options=RunOptions(progress=False)
+    )
+    two = run_smc(
+        bernoulli_game,
+        config,
+        24,
+        9,
+        tmp_path / "b.sqlite",
+        options=RunOptions(workers=2, progress=False),
+    )
     assert without_timing(one) == without_timing(two)
     assert one.runs == 24 and one.label == one.config_id[:12]
     assert summarize(reference_records(config, 24, 9)).wins == one.wins
@@ -128,25 +138,27 @@ def test_resume_skips_stored_games(tmp_path):
     config = {"p": 0.5}
     db = tmp_path / "s.sqlite"
     CALLS.clear()
-    run_smc(counting_game, config, 10, 3, db, label="half", progress=False)
-    full = run_smc(counting_game, config, 25, 3, db, progress=False)
+    run_smc(counting_game, config, 10, 3, db, label="half", options=RunOptions(progress=False))
+    full = run_smc(counting_game, config, 25, 3, db, options=RunOptions(progress=False))
     assert CALLS == list(range(25))  # the first ten were not played again
     assert full.label == "half"  # the stored label is kept
-    fresh = run_smc(bernoulli_game, config, 25, 3, tmp_path / "f.sqlite", progress=False)
+    fresh = run_smc(
+        bernoulli_game, config, 25, 3, tmp_path / "f.sqlite", options=RunOptions(progress=False)
+    )
     assert without_timing(full) | {"label": ""} == without_timing(fresh) | {"label": ""}
     # A smaller sample of the same store summarises its prefix; nothing is played.
     CALLS.clear()
-    assert run_smc(counting_game, config, 5, 3, db, progress=False).runs == 5
+    assert run_smc(counting_game, config, 5, 3, db, options=RunOptions(progress=False)).runs == 5
     assert CALLS == []
     with pytest.raises(StoreError, match="master_seed 3"):
-        run_smc(counting_game, config, 30, 4, db, progress=False)
+        run_smc(counting_game, config, 30, 4, db, options=RunOptions(progress=False))
 
 
 def test_progress_bar_on_stderr(tmp_path, capsys):
     run_smc(bernoulli_game, {"p": 0.5}, 5, 1, tmp_path / "t.sqlite", label="tq")
     err = capsys.readouterr().err
     assert "tq" in err and "5/5" in err and "runs/s" in err
-    bar = runner_module._Progress(4, 1, "own", enabled=True, use_tqdm=False)
+    bar = Progress(4, 1, "own", enabled=True, use_tqdm=False)
     for _ in range(3):
         bar.update()
     bar.close()
@@ -157,7 +169,9 @@ def test_progress_bar_on_stderr(tmp_path, capsys):
 def test_game_error_propagates_and_keeps_earlier_games(tmp_path):
     db = tmp_path / "e.sqlite"
     with pytest.raises(ArithmeticError, match="synthetic") as info:
-        run_smc(failing_game, {"p": 0.5, "fail_at": 4}, 10, 0, db, progress=False)
+        run_smc(
+            failing_game, {"p": 0.5, "fail_at": 4}, 10, 0, db, options=RunOptions(progress=False)
+        )
     assert any("game_index=4" in note for note in info.value.__notes__)
     with Store(db) as store:
         (cid,) = store.configs()
@@ -169,19 +183,26 @@ def test_argument_validation(tmp_path):
     with pytest.raises(ValueError, match="n_runs"):
         run_smc(bernoulli_game, {"p": 0.5}, 0, 0, db)
     with pytest.raises(ValueError, match="workers"):
-        run_smc(bernoulli_game, {"p": 0.5}, 5, 0, db, workers=0)
+        run_smc(bernoulli_game, {"p": 0.5}, 5, 0, db, options=RunOptions(workers=0))
     with pytest.raises(ValueError, match="executor"):
-        run_smc(bernoulli_game, {"p": 0.5}, 5, 0, db, executor="dask")
+        run_smc(bernoulli_game, {"p": 0.5}, 5, 0, db, options=RunOptions(executor="dask"))
     with pytest.raises(TypeError, match="picklable"):
-        run_smc(lambda c, i, s: None, {"p": 0.5}, 5, 0, db, workers=2)
+        run_smc(lambda c, i, s: None, {"p": 0.5}, 5, 0, db, options=RunOptions(workers=2))
     with pytest.raises(TypeError, match="RunRecord"):
-        run_smc(lambda c, i, s: None, {"p": 0.5}, 5, 0, db, progress=False)
+        run_smc(lambda c, i, s: None, {"p": 0.5}, 5, 0, db, options=RunOptions(progress=False))
 
 
 def test_missing_ray_names_the_extra(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ImportError, match=r"pip install 'vformation\[ray\]'"):
-        run_smc(bernoulli_game, {"p": 0.5}, 5, 0, tmp_path / "r.sqlite", executor="ray")
+        run_smc(
+            bernoulli_game,
+            {"p": 0.5},
+            5,
+            0,
+            tmp_path / "r.sqlite",
+            options=RunOptions(executor="ray"),
+        )
 
 
 # -------------------------------------------------------------------- sequential
@@ -189,7 +210,12 @@ def test_sequential_mode_stops_on_the_in_order_prefix(tmp_path):
     config = {"p": 0.95}
     test = SPRT(theta=0.5, indiff=0.1)
     one = run_smc(
-        bernoulli_game, config, 200, 5, tmp_path / "a.sqlite", sequential=test, progress=False
+        bernoulli_game,
+        config,
+        200,
+        5,
+        tmp_path / "a.sqlite",
+        options=RunOptions(sequential=test, progress=False),
     )
     two = run_smc(
         bernoulli_game,
@@ -197,9 +223,7 @@ def test_sequential_mode_stops_on_the_in_order_prefix(tmp_path):
         200,
         5,
         tmp_path / "b.sqlite",
-        sequential=test,
-        workers=2,
-        progress=False,
+        options=RunOptions(sequential=test, workers=2, progress=False),
     )
     expected = sprt_decide((r.won for r in reference_records(config, 200, 5)), 0.5, 0.1)
     assert (one.sprt_decision, one.runs) == expected
@@ -209,7 +233,12 @@ def test_sequential_mode_stops_on_the_in_order_prefix(tmp_path):
     # Resuming a decided sample plays nothing and gives the same answer.
     CALLS.clear()
     again = run_smc(
-        counting_game, config, 200, 5, tmp_path / "b.sqlite", sequential=test, progress=False
+        counting_game,
+        config,
+        200,
+        5,
+        tmp_path / "b.sqlite",
+        options=RunOptions(sequential=test, progress=False),
     )
     assert CALLS == [] and without_timing(again) == without_timing(one)
 
@@ -221,8 +250,7 @@ def test_sequential_undecided_uses_all_runs(tmp_path):
         6,
         0,
         tmp_path / "u.sqlite",
-        sequential=SPRT(theta=0.5, indiff=0.01),
-        progress=False,
+        options=RunOptions(sequential=SPRT(theta=0.5, indiff=0.01), progress=False),
     )
     assert s.runs == 6 and s.sprt_decision is None
 
@@ -236,10 +264,10 @@ _CHILD = textwrap.dedent(
     import sys
     signal.signal(signal.SIGINT, signal.default_int_handler)
     from tests.test_smc_runner import bernoulli_game
-    from vformation.smc import run_smc
+    from vformation.smc import RunOptions, run_smc
     try:
-        run_smc(bernoulli_game, {config!r}, {n}, 21, {db!r}, workers={workers},
-                progress=False)
+        run_smc(bernoulli_game, {config!r}, {n}, 21, {db!r},
+                options=RunOptions(workers={workers}, progress=False))
     except KeyboardInterrupt:
         print("interrupted", flush=True)
         sys.exit(130)
@@ -269,8 +297,8 @@ def _wait_for_runs(db, proc, at_least, timeout=60.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
-        try:
-            conn = sqlite3.connect(db, timeout=5)
+        try:  # read-only: a plain connect would create an empty file, which Store refuses
+            conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)
             (count,) = conn.execute("SELECT COUNT(*) FROM runs").fetchone()
             conn.close()
         except sqlite3.OperationalError:  # not created yet
@@ -309,8 +337,10 @@ def test_sigkill_midway_then_resume_gives_the_uninterrupted_result(tmp_path):
         kept = store.done_indices(cid)
     assert 8 <= len(kept) < 30
 
-    resumed = run_smc(bernoulli_game, config, 30, 21, db, progress=False)
-    straight = run_smc(bernoulli_game, config, 30, 21, tmp_path / "s.sqlite", progress=False)
+    resumed = run_smc(bernoulli_game, config, 30, 21, db, options=RunOptions(progress=False))
+    straight = run_smc(
+        bernoulli_game, config, 30, 21, tmp_path / "s.sqlite", options=RunOptions(progress=False)
+    )
     assert without_timing(resumed) == without_timing(straight)
     with Store(db) as a, Store(tmp_path / "s.sqlite") as b:
         assert a.runs(cid) == b.runs(cid)
@@ -357,16 +387,16 @@ def ray_cluster():
 
 def test_ray_executor_gives_the_local_table(tmp_path, ray_cluster):
     config = {"p": 0.4}
-    local = run_smc(bernoulli_game, config, 16, 8, tmp_path / "l.sqlite", progress=False)
+    local = run_smc(
+        bernoulli_game, config, 16, 8, tmp_path / "l.sqlite", options=RunOptions(progress=False)
+    )
     remote = run_smc(
         bernoulli_game,
         config,
         16,
         8,
         tmp_path / "r.sqlite",
-        executor="ray",
-        workers=2,
-        progress=False,
+        options=RunOptions(executor="ray", workers=2, progress=False),
     )
     assert without_timing(local) == without_timing(remote)
     with Store(tmp_path / "r.sqlite") as store:
@@ -376,13 +406,13 @@ def test_ray_executor_gives_the_local_table(tmp_path, ray_cluster):
 def test_ctrl_c_during_a_submission_is_delivered_after_it():
     # A KeyboardInterrupt inside ProcessPoolExecutor.submit would leave the pool's
     # shutdown lock held and hang the abort path: SIGINT waits for the submission.
-    from vformation.smc.runner import _sigint_deferred
+    from vformation.smc.signals import interrupts_deferred
 
     reached = False
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # see _CHILD
     try:
         with pytest.raises(KeyboardInterrupt):
-            with _sigint_deferred():
+            with interrupts_deferred():
                 os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)
                 reached = True  # not interrupted inside
@@ -390,3 +420,24 @@ def test_ctrl_c_during_a_submission_is_delivered_after_it():
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_run_with_a_read_only_source_plays_only_what_it_lacks(tmp_path):
+    config = {"p": 0.5}
+    committed = tmp_path / "committed.sqlite"
+    run_smc(bernoulli_game, config, 6, 0, committed, options=RunOptions(progress=False))
+    CALLS.clear()
+    with Store(tmp_path / "user.sqlite", sources=[committed]) as store:
+        extended = run_smc(counting_game, config, 9, 0, store, options=RunOptions(progress=False))
+    assert CALLS == [6, 7, 8]  # the source's six games are not played again
+    with Store(tmp_path / "user2.sqlite", sources=[committed]) as store:
+        other_seed = run_smc(counting_game, config, 4, 1, store, options=RunOptions(progress=False))
+    assert CALLS == [6, 7, 8, 0, 1, 2, 3]  # another seed: a sample of its own, no mixing
+    straight = run_smc(
+        bernoulli_game, config, 9, 0, tmp_path / "s.sqlite", options=RunOptions(progress=False)
+    )
+    assert without_timing(extended) == without_timing(straight)
+    fresh = run_smc(
+        bernoulli_game, config, 4, 1, tmp_path / "f.sqlite", options=RunOptions(progress=False)
+    )
+    assert without_timing(other_seed) == without_timing(fresh)

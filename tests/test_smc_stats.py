@@ -12,6 +12,7 @@ from vformation.smc.stats import (
     additive_sample_size,
     clopper_pearson,
     hoeffding_half_width,
+    indifference_region,
     okamoto_sample_size,
     rate_percent,
     sprt_decide,
@@ -131,7 +132,7 @@ def test_wilson_interval_matches_formula():
         (lambda: clopper_pearson(1, 4, alpha=1.5), "alpha"),
         (lambda: wilson_interval(1, 4, alpha=0.0), "alpha"),
         (lambda: SPRT(theta=1.2, indiff=0.1), "theta"),
-        (lambda: SPRT(theta=0.95, indiff=0.1), "indiff"),
+        (lambda: SPRT(theta=0.5, indiff=1.0), "indiff"),
         (lambda: SPRT(theta=0.5, indiff=0.0), "indiff"),
         (lambda: SPRT(theta=0.5, indiff=0.1, alpha=0.0), "alpha"),
         (lambda: SPRT(theta=0.5, indiff=0.1, beta=1.0), "beta"),
@@ -205,6 +206,54 @@ def test_sprt_undecided_when_outcomes_run_out_and_frozen_once_decided():
     assert fresh.decision is None and fresh.n == 0 and fresh.theta == test.theta
     test.reset()
     assert test.decision is None and test.llr == 0.0
+
+
+THETA_EDGES = [0.01, 0.05, 0.5, 0.95, 0.96, 0.99, 0.999, 1e-9, 1 - 1e-9]
+
+
+@pytest.mark.parametrize("theta", THETA_EDGES)
+@pytest.mark.parametrize("indiff", [0.05, 0.01, 0.5, 0.999])
+def test_sprt_is_well_defined_for_every_threshold_and_indifference(theta, indiff):
+    test = SPRT(theta=theta, indiff=indiff)
+    assert 0.0 < test.p1 < theta < test.p0 < 1.0
+    assert math.isfinite(test.upper) and math.isfinite(test.lower)
+    # all wins decide for H0 and all losses for H1, each in finitely many runs
+    assert sprt_decide(iter(lambda: True, None), theta, indiff)[0] == "accept_h0"
+    assert sprt_decide(iter(lambda: False, None), theta, indiff)[0] == "accept_h1"
+
+
+@pytest.mark.parametrize(
+    ("theta", "indiff", "p0", "p1"),
+    [
+        (0.5, 0.05, 0.55, 0.45),  # far from both ends: the symmetric region
+        (0.9, 0.05, 0.95, 0.85),  # exactly 2 indiff from 1: still symmetric
+        (0.95, 0.05, 0.975, 0.90),  # the README's --sprt 0.95 (was p0 = 1: ZeroDivisionError)
+        (0.96, 0.05, 0.98, 0.91),
+        (0.99, 0.05, 0.995, 0.94),
+        (0.999, 0.05, 0.9995, 0.949),
+        (0.01, 0.05, 0.06, 0.005),  # clamped below
+        (0.5, 0.9, 0.75, 0.25),  # clamped on both sides
+    ],
+)
+def test_indifference_region_is_clamped_to_half_the_distance_to_the_edge(theta, indiff, p0, p1):
+    assert indifference_region(theta, indiff) == pytest.approx((p0, p1), abs=1e-12)
+    test = SPRT(theta=theta, indiff=indiff)
+    assert (test.p0, test.p1) == pytest.approx((p0, p1), abs=1e-12)
+    assert test.indiff == indiff  # what was asked for, reported unchanged
+
+
+def test_sprt_near_one_weighs_a_failure_finitely():
+    """With ``p0 = 1`` one failure would end the test; clamped, it takes several."""
+    test = SPRT(theta=0.95, indiff=0.05)
+    assert test.update(False) is None
+    decision, n_used = sprt_decide([False] * 100, theta=0.95, indiff=0.05)
+    assert decision == "accept_h1" and n_used > 1
+
+
+@pytest.mark.parametrize("theta", [1 - 2**-53, 5e-324])
+def test_sprt_threshold_within_rounding_of_an_end_is_a_clear_error(theta):
+    with pytest.raises(ValueError, match="theta must be in \\(0, 1\\)"):
+        SPRT(theta=theta, indiff=0.05)
 
 
 @pytest.mark.parametrize(

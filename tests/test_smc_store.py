@@ -8,7 +8,8 @@ import sqlite3
 import numpy as np
 import pytest
 
-from vformation.smc.store import SCHEMA_VERSION, RunRecord, Store, StoreError, config_id
+from vformation.smc.schema import SCHEMA_VERSION
+from vformation.smc.store import RunRecord, Store, StoreError, config_id
 
 CONFIG = {"game": "rbg", "removed": [2, 3], "m": 30, "h_max": 5, "phi": 1e-3}
 
@@ -160,3 +161,44 @@ def test_directory_and_unregistered_config(tmp_path):
 def test_run_record_validates_fields(changes, name):
     with pytest.raises(ValueError, match=name):
         record(0, **changes)
+
+
+# ------------------------------------------------------------------ read-only sources
+def test_sources_add_their_games_of_one_seed_and_are_never_written(tmp_path):
+    committed = tmp_path / "committed.sqlite"
+    with Store(committed) as store:
+        cid = store.register_config(CONFIG, "birds 2, 3")
+        for i in range(5):
+            store.add_run(cid, record(i, seed=0))
+    before = committed.read_bytes(), committed.stat().st_mtime_ns
+    with Store(tmp_path / "user.sqlite", sources=[committed]) as store:
+        assert store.configs() == {cid: "birds 2, 3"}
+        assert store.config(cid) == (CONFIG, "birds 2, 3")
+        assert store.master_seed(cid) == 0 and store.master_seed(cid, sources=False) is None
+        assert [r.game_index for r in store.runs(cid)] == [0, 1, 2, 3, 4]
+        assert store.runs(cid, master_seed=7) == [] and store.done_indices(cid, 7) == set()
+        store.register_config(CONFIG, "birds 2, 3")
+        assert store.add_run(cid, record(5, seed=0))  # extends the committed sample
+        assert store.done_indices(cid) == set(range(6))
+        assert store.runs(cid) == [record(i, seed=0) for i in range(6)]
+    with Store(tmp_path / "user.sqlite") as own:
+        assert own.done_indices(cid) == {5}  # the new game went to the user store only
+    with Store(tmp_path / "other.sqlite", sources=[committed]) as store:
+        store.register_config(CONFIG, "birds 2, 3")
+        store.add_run(cid, record(0, seed=9))  # another sample: the source's are left out
+        assert store.runs(cid) == [record(0, seed=9)] and store.done_indices(cid) == {0}
+    assert (committed.read_bytes(), committed.stat().st_mtime_ns) == before
+    assert sorted(p.name for p in tmp_path.glob("committed.sqlite*")) == ["committed.sqlite"]
+
+
+def test_read_only_open_never_creates_and_refuses_writes(tmp_path):
+    with pytest.raises(StoreError, match="no SMC store at"):
+        Store(tmp_path / "missing.sqlite", read_only=True)
+    assert not (tmp_path / "missing.sqlite").exists()
+    Store(path := tmp_path / "s.sqlite").close()
+    with Store(path, read_only=True) as store:
+        assert not store.writable
+        with pytest.raises(StoreError, match="read-only.*opened read-only"):
+            store.register_config(CONFIG, "x")
+    with pytest.raises(ValueError, match="timeout"):
+        Store(path, timeout=0)

@@ -2,7 +2,7 @@
 
 :func:`add_train_arguments` (single-agent runs, :mod:`train.train_controller`,
 :mod:`train.train_attacker`) and :func:`add_selfplay_arguments` (:mod:`train.selfplay`)
-are shared with ``vformation train`` (:mod:`vformation.train_cli`), so that
+are shared with ``vformation train`` (:mod:`train.cli`), so that
 ``vformation --help`` works where SB3 is not installed.
 """
 
@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 from typing import Any
+
+from vformation.argtypes import nonnegative_int, positive_int
 
 __all__ = [
     "ALGOS",
@@ -36,20 +38,6 @@ ATTACKER_IDS = ("vformation/AttackAMPC-v0",)
 SELFPLAY_GAMES = ("random_displacement", "ampc_attack")
 
 
-def _nonnegative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def _json_object(text: str) -> dict[str, Any]:
     try:
         value = json.loads(text)
@@ -67,9 +55,9 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
     parser.add_argument("--algo", choices=ALGOS, default="ppo", help="ppo (default) or sac")
     parser.add_argument("--env", choices=ids, default=default_id, help=f"id (default {default_id})")
     parser.add_argument(
-        "--timesteps", type=_positive_int, default=100_000, help="environment steps (100000)"
+        "--timesteps", type=positive_int, default=100_000, help="environment steps (100000)"
     )
-    parser.add_argument("--seed", type=_nonnegative_int, default=0, help="seed (0)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed (0)")
     parser.add_argument(
         "--env-kwargs",
         type=_json_object,
@@ -82,7 +70,8 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
             "--opponent",
             default="mpc",
             help="the scripted controller: mpc (default: fixed horizon 1, the cheaper), "
-            "ampc, zero, or sb3:PATH",
+            "ampc, zero, or sb3:PATH (a saved model: unpickled by Stable-Baselines3, which "
+            "can run code stored in it, so load only models you trust)",
         )
         parser.add_argument(
             "--opponent-options",
@@ -93,7 +82,7 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         )
     parser.add_argument(
         "--n-envs",
-        type=_positive_int,
+        type=positive_int,
         default=8 if role == "controller" else 2,
         help="environments stepped together (controller 8, attacker 2)",
     )
@@ -129,13 +118,13 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
     parser.add_argument("--tensorboard", metavar="DIR", help="also log for TensorBoard here")
     parser.add_argument(
         "--eval-freq",
-        type=_nonnegative_int,
+        type=nonnegative_int,
         default=0,
         help="evaluate every N timesteps (0: only at the end)",
     )
     parser.add_argument(
         "--eval-episodes",
-        type=_nonnegative_int,
+        type=nonnegative_int,
         default=50 if role == "controller" else 10,
         help="episodes per evaluation (controller 50, attacker 10)",
     )
@@ -158,7 +147,7 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
     )
     parser.add_argument("--device", default="cpu", help="torch device (cpu)")
     parser.add_argument(
-        "--torch-threads", type=_positive_int, default=1, help="torch threads while training (1)"
+        "--torch-threads", type=positive_int, default=1, help="torch threads while training (1)"
     )
     parser.add_argument("--quiet", action="store_true", help="no logger tables on stdout")
 
@@ -170,12 +159,12 @@ def add_selfplay_arguments(parser: argparse.ArgumentParser) -> None:
         "--env-kwargs", type=_json_object, default={}, metavar="JSON", help="e.g. '{\"M\": 1.0}'"
     )
     parser.add_argument("--algo", choices=ALGOS, default="ppo")
-    parser.add_argument("--rounds", type=_positive_int, default=4, help="training rounds (4)")
+    parser.add_argument("--rounds", type=positive_int, default=4, help="training rounds (4)")
     parser.add_argument(
-        "--round-steps", type=_positive_int, default=50_000, help="timesteps per round (50000)"
+        "--round-steps", type=positive_int, default=50_000, help="timesteps per round (50000)"
     )
-    parser.add_argument("--n-envs", type=_positive_int, default=8, help="games stepped together")
-    parser.add_argument("--seed", type=_nonnegative_int, default=0)
+    parser.add_argument("--n-envs", type=positive_int, default=8, help="games stepped together")
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument(
         "--first", choices=("controller", "attacker"), default="controller", help="round 0's side"
     )
@@ -186,7 +175,7 @@ def add_selfplay_arguments(parser: argparse.ArgumentParser) -> None:
         "--scripted-attacker", default="random", help="starter/evaluation attacker (random)"
     )
     parser.add_argument(
-        "--eval-episodes", type=_nonnegative_int, default=20, help="games per evaluation (20)"
+        "--eval-episodes", type=nonnegative_int, default=20, help="games per evaluation (20)"
     )
     parser.add_argument("--hyperparams", type=_json_object, default={}, metavar="JSON")
     parser.add_argument("--reward", choices=REWARDS, default="env", help="as for train (env)")
@@ -195,3 +184,8 @@ def add_selfplay_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--policy-kwargs", type=_json_object, default={}, metavar="JSON")
     parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a self-play run already saved in --out (otherwise that is an error)",
+    )

@@ -5,16 +5,17 @@ removal game, different action spaces) and see the *same* observation (the game 
 full information), so one shared policy (SuperSuit's ``pettingzoo_env_to_vec_env_v1``,
 which needs identical spaces and makes every agent a slot of one policy) could not even
 tell which side it plays. Instead the sides take turns: round ``k`` trains one side
-with SB3 in :class:`TwoPlayerVecEnv` — ``n_envs`` two-player games in which the other
-side is frozen (the last model of that side, or a scripted starter for the first
-round) — then the other side trains against the result. Each round continues the
+with SB3 in :class:`~train.vec_env.TwoPlayerVecEnv` — ``n_envs`` two-player games in
+which the other side is frozen (the last model of that side, or a scripted starter for
+the first round) — then the other side trains against the result. Each round continues the
 side's own model (``reset_num_timesteps=False``) and saves it with a ``config.json``
 that :class:`agents.sb3.SB3Player` loads.
 
 After every round the latest controller and attacker meet in ``eval_episodes`` games of
-:func:`~vformation_env.match.play_match` (the match loop, through the players' API,
-so the evaluation also checks the adapters), and each meets the scripted opponent of
-the other side. ``selfplay.json`` in the output directory records the rounds.
+:func:`~vformation_env.match.play_match` (:func:`train.evaluation.match_rate`: the match
+loop, through the players' API, so the evaluation also checks the adapters), and each
+meets the scripted opponent of the other side. ``selfplay.json`` in the output
+directory records the rounds.
 
 Only the displacement games (``"random_displacement"``, ``"ampc_attack"``: in both the
 attacker agent displaces ``R`` birds by at most ``M`` during the attack window) are
@@ -30,7 +31,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import sys
@@ -39,225 +39,29 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
-from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+from stable_baselines3.common.vec_env import VecMonitor
 
-from agents.sb3 import LEARNING_VIEW, SB3Player, encode_acceleration, encode_displacement
-from agents.sb3 import learning_view as _learning_view
-from train.common import (
-    _ALGO_CLASSES,
-    LogJReward,
-    ScaleAction,
-    _versions,
-    algo_defaults,
-    write_config,
-)
+from agents.sb3 import LEARNING_VIEW, SB3Player
+from train.config import algo_defaults, model_config, refuse_saved, versions, write_config
+from train.evaluation import match_rate
 from train.flags import ALGOS, SELFPLAY_GAMES, add_selfplay_arguments
+from train.training import make_model, torch_threads
+from train.vec_env import OTHER_SIDE, TwoPlayerVecEnv
+from train.wrappers import wrap_for_training
 from vformation.registry import make_player
-from vformation_env.games import GameSpec
-from vformation_env.match import play_match
-from vformation_env.parallel_env import ATTACKER, CONTROLLER, parallel_env
+from vformation_env.parallel_env import ATTACKER, CONTROLLER
 
-__all__ = ["SELFPLAY_GAMES", "TwoPlayerVecEnv", "main", "selfplay"]
-
-_OTHER = {CONTROLLER: ATTACKER, ATTACKER: CONTROLLER}
+__all__ = ["SELFPLAY_GAMES", "main", "run_from_args", "selfplay"]
 
 
-class TwoPlayerVecEnv(VecEnv):
-    """``n_envs`` two-player games as an SB3 ``VecEnv`` of one side, the other frozen.
-
-    Parameters
-    ----------
-    n_envs : int
-    game : str
-        A displacement game (:data:`SELFPLAY_GAMES`).
-    learner : {"controller", "attacker"}
-        The side SB3 controls.
-    opponent : object
-        The other side: a model with ``predict(views, deterministic=True)`` acting on
-        the learning view (an SB3 model, batched over the games), or a
-        :class:`~vformation_env.players.Player` acting on the full observation (its
-        world-frame action is encoded into the environment's normalized action with
-        :func:`agents.sb3.encode_acceleration` / :func:`~agents.sb3.encode_displacement`),
-        or None (the zero action). A Player is copied for each game (scripted players
-        keep per-game state), a list of ``n_envs`` players is used as given.
-    env_kwargs : dict, optional
-        Game parameters and flock constants of :func:`vformation_env.parallel_env`
-        (the learning view is always used).
-    opponent_scale : float
-        The ``action_scale`` of a model opponent: its action ``u`` enters the game as
-        ``opponent_scale * u`` (the learner's own scale is a
-        :class:`~train.common.ScaleAction` around this env).
-
-    Notes
-    -----
-    A finished game is reset inside the step (SB3's convention): its last
-    observation is in ``info["terminal_observation"]`` and
-    ``info["TimeLimit.truncated"]`` marks a spent budget.
-    """
-
-    def __init__(
-        self,
-        n_envs: int,
-        game: str,
-        learner: str,
-        opponent: Any,
-        env_kwargs: Mapping[str, Any] | None = None,
-        opponent_scale: float = 1.0,
-    ) -> None:
-        if game not in SELFPLAY_GAMES:
-            raise ValueError(f"game must be one of {SELFPLAY_GAMES}, got {game!r}")
-        if learner not in _OTHER:
-            raise ValueError(f"learner must be 'controller' or 'attacker', got {learner!r}")
-        kwargs = {**dict(env_kwargs or {}), **LEARNING_VIEW}
-        self.games = [parallel_env(game, **kwargs) for _ in range(n_envs)]
-        first = self.games[0]
-        self.game_spec: GameSpec = first.game_spec
-        self.learner = learner
-        self.other = _OTHER[learner]
-        if hasattr(opponent, "act"):
-            opponent = [copy.deepcopy(opponent) for _ in range(n_envs)]
-        if isinstance(opponent, list | tuple):
-            if len(opponent) != n_envs or not all(hasattr(p, "act") for p in opponent):
-                raise ValueError(f"opponent must be a list of {n_envs} players")
-            self._players: list[Any] | None = list(opponent)
-            opponent = None
-        else:
-            self._players = None
-        self.opponent = opponent
-        self.opponent_scale = np.float32(opponent_scale)
-        self.render_mode = None
-        super().__init__(n_envs, first.observation_space(learner), first.action_space(learner))
-        self._other_space = first.action_space(self.other)
-        self._obs = np.zeros((n_envs, *self.observation_space.shape), dtype=np.float32)
-        self._actions: np.ndarray | None = None
-
-    # the opponent's move for every game, in the environment's normalized units
-    def _opponent_actions(self) -> np.ndarray:
-        n = self.num_envs
-        if self._players is not None:  # players: world units from the full observation
-            out = np.zeros((n, *self._other_space.shape), dtype=np.float32)
-            spec = self.game_spec
-            for i, g in enumerate(self.games):
-                full = g.full_observation
-                move, _ = self._players[i].act(full)
-                _, frame = _learning_view(full, spec.max_steps)
-                if self.other == CONTROLLER:
-                    alive = np.asarray(full["alive"], dtype=bool)
-                    out[i] = encode_acceleration(move, full["vel"], alive, frame, spec.flock.rho)
-                else:
-                    out[i] = encode_displacement(move, frame, spec.displacement_bound)
-            return out
-        if self.opponent is None:
-            return np.zeros((n, *self._other_space.shape), dtype=np.float32)
-        actions, _ = self.opponent.predict(self._obs, deterministic=True)
-        return np.asarray(actions, dtype=np.float32) * self.opponent_scale
-
-    def reset(self) -> np.ndarray:
-        for i, g in enumerate(self.games):
-            obs, infos = g.reset(seed=self._seeds[i])
-            self._obs[i] = obs[self.learner]
-            self.reset_infos[i] = infos[self.learner]
-            if self._players is not None:
-                self._players[i].reset(seed=None if self._seeds[i] is None else self._seeds[i] + 1)
-        self._reset_seeds()
-        self._reset_options()
-        return self._obs.copy()
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
-
-    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        other = self._opponent_actions()
-        n = self.num_envs
-        rewards = np.zeros(n, dtype=np.float32)
-        dones = np.zeros(n, dtype=bool)
-        infos: list[dict[str, Any]] = []
-        for i, g in enumerate(self.games):
-            actions = {self.learner: self._actions[i], self.other: other[i]}
-            obs, rew, term, trunc, info = g.step({a: actions[a] for a in g.agents})
-            me = self.learner
-            info_i = dict(info[me])
-            rewards[i] = rew[me]
-            done = bool(term[me] or trunc[me])
-            info_i["TimeLimit.truncated"] = bool(trunc[me] and not term[me])
-            if done:
-                info_i["terminal_observation"] = obs[me]
-                obs, reset_info = g.reset()
-                self.reset_infos[i] = reset_info[me]
-                if self._players is not None:
-                    self._players[i].reset()
-            dones[i] = done
-            self._obs[i] = obs[me]
-            infos.append(info_i)
-        return self._obs.copy(), rewards, dones, infos
-
-    def close(self) -> None:
-        for g in self.games:
-            g.close()
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self.games[i], attr_name) for i in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        for i in self._get_indices(indices):
-            setattr(self.games[i], attr_name, value)
-
-    def env_method(
-        self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
-    ) -> list[Any]:
-        return [
-            getattr(self.games[i], method_name)(*method_args, **method_kwargs)
-            for i in self._get_indices(indices)
-        ]
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
-
-    def get_images(self) -> list[None]:
-        return [None] * self.num_envs
-
-
-def _model_config(
-    side: str, algo: str, spec: GameSpec, game: str, env_kwargs: Mapping[str, Any], **extra: Any
-) -> dict[str, Any]:
-    n_birds = spec.flock.n_birds
-    # the single-agent id on which the model can be evaluated against a scripted side
-    env_id = (
-        "vformation/RandomDisplacement-v0"
-        if side == CONTROLLER and game == "random_displacement"
-        else "vformation/AMPCAttack-v0"
-        if side == CONTROLLER
-        else "vformation/AttackAMPC-v0"
-    )
-    return {
-        "schema": 1,
-        "role": side,
-        "algo": algo,
-        "env_id": env_id,
-        "env_kwargs": {**dict(env_kwargs), **LEARNING_VIEW},
-        "game": spec.to_dict(),
-        "n_birds": n_birds,
-        **LEARNING_VIEW,
-        "observation_shape": [5 * n_birds + 4],
-        "action_shape": [2 * n_birds],
-        **extra,
-    }
-
-
-def _match_rate(
-    spec: GameSpec, controller: Any, attacker: Any, episodes: int, seed: int
-) -> dict[str, Any]:
-    records = [play_match(spec, controller, attacker, seed=seed + i) for i in range(episodes)]
-    wins = [r for r in records if r.won]
-    return {
-        "games": episodes,
-        "controller_wins": len(wins),
-        "controller_win_rate": len(wins) / max(episodes, 1),
-        "mean_convergence": (float(np.mean([r.convergence_step for r in wins])) if wins else None),
-        "mean_final_J": float(np.mean([r.final_J for r in records])) if records else None,
-    }
+def _eval_env_id(side: str, game: str) -> str:
+    """The single-agent id on which a model of ``side`` can be evaluated against a
+    scripted other side."""
+    if side == ATTACKER:
+        return "vformation/AttackAMPC-v0"
+    if game == "random_displacement":
+        return "vformation/RandomDisplacement-v0"
+    return "vformation/AMPCAttack-v0"
 
 
 def selfplay(
@@ -306,11 +110,11 @@ def selfplay(
     eval_episodes : int
         Games per evaluation match after each round (0: none).
     hyperparams : dict, optional
-        Over :func:`~train.common.algo_defaults`.
+        Over :func:`~train.config.algo_defaults`.
     reward : {"env", "log_j"}
-        As :class:`~train.common.TrainConfig`.
+        As :class:`~train.config.TrainConfig`.
     action_scale : float
-        As :class:`~train.common.TrainConfig`, for both sides.
+        As :class:`~train.config.TrainConfig`, for both sides.
     policy_kwargs : dict, optional
         SB3 ``policy_kwargs`` of both sides.
     verbose : int
@@ -322,7 +126,7 @@ def selfplay(
     """
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
-    if first not in _OTHER:
+    if first not in OTHER_SIDE:
         raise ValueError(f"first must be 'controller' or 'attacker', got {first!r}")
     for name, value in (("rounds", rounds), ("round_steps", round_steps), ("n_envs", n_envs)):
         if not isinstance(value, int) or value < 1:
@@ -341,22 +145,18 @@ def selfplay(
     paths: dict[str, Path] = {}
     kwargs = {**algo_defaults(algo, n_envs), **dict(hyperparams or {})}
     history: list[dict[str, Any]] = []
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with torch_threads(1):
         for k in range(rounds):
-            side = first if k % 2 == 0 else _OTHER[first]
-            other = _OTHER[side]
+            side = first if k % 2 == 0 else OTHER_SIDE[first]
+            other = OTHER_SIDE[side]
             opponent = models.get(other, scripted[other])
             opponent_name = (
                 str(paths[other]) if other in paths else scripted[other].__class__.__name__
             )
             two = TwoPlayerVecEnv(n_envs, game, side, opponent, env_kwargs, action_scale)
-            venv: Any = VecMonitor(two)
-            if reward == "log_j":
-                venv = LogJReward(venv, side)
-            if action_scale != 1.0:
-                venv = ScaleAction(venv, action_scale)
+            venv = wrap_for_training(
+                VecMonitor(two), side, reward=reward, action_scale=action_scale
+            )
             venv.seed(seed + 1000 * k)
             start = time.perf_counter()
             if side in models:
@@ -364,13 +164,12 @@ def selfplay(
                 model.set_env(venv)
                 model.learn(round_steps, reset_num_timesteps=False)
             else:
-                model = _ALGO_CLASSES[algo](
-                    "MlpPolicy",
+                model = make_model(
+                    algo,
                     venv,
                     seed=seed + k,
-                    device="cpu",
                     verbose=verbose,
-                    policy_kwargs=dict(policy_kwargs or {}) or None,
+                    policy_kwargs=policy_kwargs,
                     **kwargs,
                 )
                 model.learn(round_steps)
@@ -382,12 +181,13 @@ def selfplay(
             model.save(where / "model.zip")
             write_config(
                 where,
-                _model_config(
-                    side, algo, spec, game, env_kwargs,
+                model_config(
+                    side, algo, spec, two.observation_space, two.action_space,
+                    _eval_env_id(side, game), {**env_kwargs, **LEARNING_VIEW},
                     selfplay={"round": k, "opponent": opponent_name, "game": game},
                     hyperparams=kwargs, timesteps=int(model.num_timesteps), wall_time=wall,
                     reward=reward, action_scale=action_scale,
-                    policy_kwargs=dict(policy_kwargs or {}), versions=_versions(),
+                    policy_kwargs=dict(policy_kwargs or {}), versions=versions(),
                 ),
             )  # fmt: skip
             paths[side] = where / "model.zip"
@@ -401,18 +201,17 @@ def selfplay(
             }
             if eval_episodes:
                 players = {s: SB3Player(paths[s], spec, role=s) for s in paths}
-                eval_seed = 2_000_000
                 if CONTROLLER in players and ATTACKER in players:
-                    entry["learned_vs_learned"] = _match_rate(
-                        spec, players[CONTROLLER], players[ATTACKER], eval_episodes, eval_seed
+                    entry["learned_vs_learned"] = match_rate(
+                        spec, players[CONTROLLER], players[ATTACKER], eval_episodes
                     )
                 if CONTROLLER in players:
-                    entry["controller_vs_scripted"] = _match_rate(
-                        spec, players[CONTROLLER], scripted[ATTACKER], eval_episodes, eval_seed
+                    entry["controller_vs_scripted"] = match_rate(
+                        spec, players[CONTROLLER], scripted[ATTACKER], eval_episodes
                     )
                 if ATTACKER in players:
-                    entry["attacker_vs_scripted"] = _match_rate(
-                        spec, scripted[CONTROLLER], players[ATTACKER], eval_episodes, eval_seed
+                    entry["attacker_vs_scripted"] = match_rate(
+                        spec, scripted[CONTROLLER], players[ATTACKER], eval_episodes
                     )
             history.append(entry)
             print(json.dumps(entry), flush=True)
@@ -427,13 +226,26 @@ def selfplay(
                 "rounds": history,
             }
             (out / "selfplay.json").write_text(json.dumps(summary, indent=2) + "\n")
-    finally:
-        torch.set_num_threads(threads)
     return summary
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    """Self-play from parsed flags; returns the exit status."""
+    """Self-play from parsed flags; returns the exit status.
+
+    Raises
+    ------
+    ValueError
+        If ``--out`` already holds a self-play run (``selfplay.json`` or a round's
+        model) and ``--overwrite`` was not given; checked before anything is trained.
+    """
+    out = Path(args.out)
+    if not getattr(args, "overwrite", False):
+        saved = [
+            out / "selfplay.json",
+            *out.glob("round*_controller"),
+            *out.glob("round*_attacker"),
+        ]
+        refuse_saved(out, saved, "a self-play run")
     selfplay(
         args.out,
         game=args.game,

@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from train.common import main_for
+from train.training import main_for
 
 __all__ = ["main"]
 

@@ -37,7 +37,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from vformation.registry import make_player
-from vformation_env.env_core import build_game
+from vformation_env.engine import build_game
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import AttackerEnv, ControllerEnv
 from vformation_env.spaces import attacker_action_space

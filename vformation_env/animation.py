@@ -8,9 +8,10 @@
 * :class:`EpisodeRecorder` collects those states while a game runs: pass it as
   ``on_step`` to :func:`~vformation_env.match.play_match`, or call :meth:`~EpisodeRecorder.add`.
 
-GIFs need Pillow (the ``[render]`` extra). MP4 needs an encoder that is not part of
-the extra: ``pip install imageio-ffmpeg`` (it ships an ``ffmpeg`` binary). A missing
-one raises :class:`gymnasium.error.DependencyNotInstalled` with the command.
+GIFs need Pillow, MP4 the encoder of ``imageio-ffmpeg`` (it ships an ``ffmpeg``
+binary); the ``[render]`` extra installs both (and moviepy, which
+``gymnasium.wrappers.RecordVideo`` needs). A missing one raises
+:class:`gymnasium.error.DependencyNotInstalled` with the command that installs it.
 """
 
 from __future__ import annotations
@@ -120,8 +121,7 @@ def _write_gif(Image: Any, frames: list[NDArray[np.uint8]], path: Path, fps: flo
     # Each frame gets its own 256-colour palette (fast octree); the frame's
     # smooth background needs it more than a shared palette would save space.
     images = [
-        Image.fromarray(f, "RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE)
-        for f in frames
+        Image.fromarray(f).quantize(colors=256, method=Image.Quantize.FASTOCTREE) for f in frames
     ]
     duration = max(10, int(round(100.0 / fps)) * 10)  # ms, a multiple of 10
     images[0].save(

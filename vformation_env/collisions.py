@@ -1,4 +1,4 @@
-"""Collisions: the closest approach of two birds during one step (``SPEC.md`` section 2).
+"""Collisions: the closest approach of two birds during one step (``docs/model.md``, "Collisions").
 
 During a step both birds move along straight segments from their current to their
 next positions with the same parameter ``s in [0, 1]`` (synchronous motion). The
@@ -26,6 +26,9 @@ CLOSER_TOL = 1e-9
 
 __all__ = [
     "closest_approach",
+    "closest_sq",
+    "collides_at",
+    "count_flock_collisions",
     "collision_pairs",
     "count_collisions",
     "pair_collides",
@@ -96,6 +99,31 @@ def count_collisions(
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def closest_sq(rx, ry, drx, dry):
+    """Compiled: the squared closest approach of two birds during one step.
+
+    ``(rx, ry)`` is the second bird's position relative to the first at the start of the
+    step, ``(drx, dry)`` the change of that offset over the step (a select, no branch).
+    """
+    dd = drx * drx + dry * dry
+    moving = dd > 0.0
+    s = min(max(-(rx * drx + ry * dry) / (dd if moving else 1.0), 0.0), 1.0)
+    s = s if moving else 0.0
+    cx = rx + s * drx
+    cy = ry + s * dry
+    return cx * cx + cy * cy
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def collides_at(q, rx, ry, d_min):
+    """Compiled: the collision rule given the squared closest approach ``q`` and the
+    starting offset ``(rx, ry)``."""
+    closest = math.sqrt(q)
+    start = math.sqrt(rx * rx + ry * ry)
+    return (closest < d_min) & ((start >= d_min) | (closest < start - CLOSER_TOL))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def pair_collides(rx, ry, drx, dry, d_min):
     """Compiled: whether two birds collide during one step (the rule of
     :func:`collision_pairs`).
@@ -104,15 +132,34 @@ def pair_collides(rx, ry, drx, dry, d_min):
     step, ``(drx, dry)`` the change of that offset over the step. Written with selects,
     no branches, so that a loop of it over many flocks vectorises.
     """
-    dd = drx * drx + dry * dry
-    moving = dd > 0.0
-    s = min(max(-(rx * drx + ry * dry) / (dd if moving else 1.0), 0.0), 1.0)
-    s = s if moving else 0.0
-    cx = rx + s * drx
-    cy = ry + s * dry
-    closest = math.sqrt(cx * cx + cy * cy)
-    start = math.sqrt(rx * rx + ry * ry)
-    return (closest < d_min) & ((start >= d_min) | (closest < start - CLOSER_TOL))
+    return collides_at(closest_sq(rx, ry, drx, dry), rx, ry, d_min)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def count_flock_collisions(pos, next_pos, alive, d_min):
+    """Compiled: the colliding pairs of one flock during a step (no validation).
+
+    ``pos``, ``next_pos`` are float64 ``(B, 2)``, ``alive`` bool ``(B,)``; the rule of
+    :func:`pair_collides`. A pair whose squared closest approach is safely above
+    ``d_min ** 2`` is rejected without a square root.
+    """
+    n_birds = pos.shape[0]
+    d2_safe = d_min * d_min * (1.0 + 1e-9)  # q >= d2_safe: sqrt(q) >= d_min for sure
+    hits = 0
+    for i in range(n_birds):
+        if not alive[i]:
+            continue
+        for j in range(i + 1, n_birds):
+            if not alive[j]:
+                continue
+            rx = pos[j, 0] - pos[i, 0]
+            ry = pos[j, 1] - pos[i, 1]
+            drx = (next_pos[j, 0] - pos[j, 0]) - (next_pos[i, 0] - pos[i, 0])
+            dry = (next_pos[j, 1] - pos[j, 1]) - (next_pos[i, 1] - pos[i, 1])
+            q = closest_sq(rx, ry, drx, dry)
+            if q < d2_safe and collides_at(q, rx, ry, d_min):
+                hits += 1
+    return hits
 
 
 @numba.njit(cache=True, nogil=True)

@@ -2,7 +2,7 @@
 
 One frozen dataclass, :class:`FlockConfig`, holds the constants of the fitness
 function, the control bound and the collision distance, with the defaults of the
-paper's authors (see ``SPEC.md`` sections 1-2). Fields are validated on creation;
+paper's authors (see ``docs/model.md``, "Fitness"). Fields are validated on creation;
 an invalid value raises a :class:`ValueError` that names the field and its allowed
 range.
 """

@@ -1,4 +1,4 @@
-"""The flock's transition: ``v' = v + a`` and ``x' = x + v' + d`` (``SPEC.md`` section 1).
+"""The flock's transition: ``v' = v + a`` and ``x' = x + v' + d`` (``docs/model.md``, "Dynamics").
 
 The controller owns the accelerations ``a``, bounded by ``||a_i|| <= rho * ||v_i||``
 (an acceleration beyond the bound is scaled back onto it, keeping its direction);
@@ -17,7 +17,15 @@ from numpy.typing import ArrayLike, NDArray
 from vformation_env.config import check_real
 from vformation_env.fitness import as_flock_arrays
 
-__all__ = ["clip_acceleration", "step", "step_inplace"]
+__all__ = [
+    "bird_transition",
+    "bird_velocity",
+    "capped_velocity",
+    "clip_acceleration",
+    "onto_bound",
+    "step",
+    "step_inplace",
+]
 
 
 def clip_acceleration(acc: ArrayLike, vel: ArrayLike, rho: float = 1.0) -> NDArray[np.float64]:
@@ -38,11 +46,28 @@ def clip_acceleration(acc: ArrayLike, vel: ArrayLike, rho: float = 1.0) -> NDArr
     rho = check_real("rho", rho, low=0.0, low_open=True)
     acc = np.asarray(acc, dtype=np.float64)
     vel = np.asarray(vel, dtype=np.float64)
-    norm = np.linalg.norm(acc, axis=-1, keepdims=True)
+    with np.errstate(over="ignore"):
+        norm = np.linalg.norm(acc, axis=-1, keepdims=True)
     bound = rho * np.linalg.norm(vel, axis=-1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(norm > bound, bound / norm, 1.0)
-    return acc * scale
+    out = acc * scale
+    huge = np.isinf(norm[..., 0]) & np.all(np.isfinite(acc), axis=-1)
+    if np.any(huge):  # the norm overflowed (entries from about 1.3e154): onto the bound
+        out[huge] = onto_norm(acc[huge], bound[huge])
+    return out
+
+
+def onto_norm(vec: NDArray[np.float64], bound: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Finite non-zero vectors ``(n, 2)`` scaled onto norm ``min(||vec||, bound)`` without
+    overflow (``bound`` of shape ``(n, 1)``): each is first divided by its largest
+    component, so a norm beyond the largest double still has a direction."""
+    m = np.max(np.abs(vec), axis=-1, keepdims=True)
+    unit = vec / m
+    n = np.linalg.norm(unit, axis=-1, keepdims=True)
+    with np.errstate(over="ignore"):
+        length = np.minimum(m * n, bound)
+    return unit / n * length
 
 
 def _check_action(name: str, value: ArrayLike | None, shape: tuple[int, ...]) -> NDArray | None:
@@ -117,19 +142,38 @@ def bird_velocity(vx, vy, ax, ay, rho, v_max):
 @numba.njit(cache=True, nogil=True, inline="always")
 def bird_velocity_at(vx, vy, speed, ax, ay, rho, v_max):
     """:func:`bird_velocity` given ``speed = sqrt(vx * vx + vy * vy)`` (computed so)."""
-    na = math.sqrt(ax * ax + ay * ay)
-    bound = rho * speed
-    clip = na > bound
-    s = bound / (na if clip else 1.0)
-    nvx = vx + (ax * s if clip else ax)
-    nvy = vy + (ay * s if clip else ay)
+    ax, ay = onto_bound(ax, ay, math.sqrt(ax * ax + ay * ay), rho * speed)
+    return capped_velocity(vx + ax, vy + ay, v_max)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def onto_bound(ax, ay, norm, bound):
+    """Compiled: ``(ax, ay)`` of norm ``norm`` scaled back onto ``bound`` if longer
+    (the control bound's rule; a select, no branch)."""
+    clip = norm > bound
+    s = bound / (norm if clip else 1.0)
+    return (ax * s if clip else ax), (ay * s if clip else ay)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def capped_velocity(vx, vy, v_max):
+    """Compiled: the velocity ``(vx, vy)`` scaled onto the speed cap ``v_max`` if faster
+    (``v_max <= 0``: no cap)."""
     if v_max > 0.0:
-        sp = math.sqrt(nvx * nvx + nvy * nvy)
+        sp = math.sqrt(vx * vx + vy * vy)
         cap = sp > v_max
         f = v_max / (sp if cap else 1.0)
-        nvx = nvx * f if cap else nvx
-        nvy = nvy * f if cap else nvy
-    return nvx, nvy
+        vx = vx * f if cap else vx
+        vy = vy * f if cap else vy
+    return vx, vy
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def bird_transition(px, py, vx, vy, ax, ay, dx, dy, v_max):
+    """Compiled: one bird's transition ``v' = v + a`` (capped), ``x' = x + v' + d``, for
+    an acceleration ``a`` already within the control bound. Returns ``(px', py', vx', vy')``."""
+    nvx, nvy = capped_velocity(vx + ax, vy + ay, v_max)
+    return (px + nvx) + dx, (py + nvy) + dy, nvx, nvy
 
 
 @numba.njit(cache=True, nogil=True)

@@ -1,6 +1,6 @@
 """The fitness ``J`` of a flock: clear view, velocity matching and upwash benefit.
 
-This module is the paper's Section 2 (``SPEC.md`` section 2) in one place:
+This module is the paper's Section 2 (``docs/model.md``, "Fitness") in one place:
 
 ``J(s) = VM(s)**2 + CV(s)**2 + (UB(s) - 1)**2``, and ``s`` is a V-formation iff
 ``J(s) < phi``.
@@ -18,28 +18,36 @@ For an ordered pair of birds ``(i, j)`` with ``u_i = v_i / ||v_i||`` and
   bump at ``(ahead, lat) = (d0, 2w - lambda)`` when ``ahead > 0`` and
   ``lat >= w - lambda``, a (negative) downwash bump right behind a bird when
   ``ahead >= 0`` and ``lat < w - lambda``, both smoothed by
-  ``erf(8 sqrt(2) (lat - (w - lambda)))``.
+  ``erf(8 sqrt(2) (lat - (w - lambda)))``. That term and its constants are defined
+  once, in :func:`vformation_env.wash.wash`, which the renderer's field uses too.
 
 Only birds whose ``alive`` flag is set take part. A signed zero ``ahead = -0.0``
 (a bird exactly abreast) is read as ``+0.0``, so the result does not depend on the
 sign of a zero.
 
-The public :func:`fitness` validates its input. The compiled kernels below it
-(:func:`state_fitness` for one flock, :func:`fitness_unchecked` for a batch and
-:func:`lane_fitness` for a chunk of flocks stored one per SIMD lane) assume clean
-float64 input and are what the planners call on their hot paths. Batches go through
-the lane kernel of :mod:`vformation_env.lanes` (about 1.6-2x faster than flock by
-flock) wherever a chunk of flocks shares one mask and ``theta <= pi/6``; the rest goes
-flock by flock through :func:`state_fitness`. Both agree to about ``1e-15``. They
-skip work that cannot change the result beyond double precision: Gaussian factors
-``exp(-q)`` with ``q > 40`` (below ``5e-18``), ``erf(z)`` for ``z >= 6`` (exactly 1.0 in
-double precision) and the view angles of pairs that do not block (the lane kernel
-skips a pair of birds when it can matter in none of the chunk's flocks).
+The public :func:`fitness` validates its input: finite coordinates of magnitude at
+most :data:`MAX_MAGNITUDE` (``1e100``; ``J`` squares distances and speeds, which
+overflow from about ``1.3e154``) and speeds of the birds in the flock that are zero
+(an error) or at least :data:`MIN_SPEED` (about ``1.5e-154``). The compiled kernels
+below it (:func:`state_fitness` for one flock, :func:`fitness_unchecked` for a batch
+and :func:`lane_fitness` for a chunk of flocks stored one per SIMD lane) assume clean
+float64 input in that range and do no checks: they are what the planners and the
+environments call on their hot paths, on states reached from a validated start by
+accelerations within ``rho ||v||`` (a speed grows at most by ``1 + rho`` per step).
+Batches go through the lane kernel of :mod:`vformation_env.lanes` (about 1.6-2x faster
+than flock by flock) wherever a chunk of flocks shares one mask and ``theta <= pi/6``;
+the rest goes flock by flock through :func:`state_fitness`. Both agree to about
+``1e-15``. They skip work that cannot change the result beyond double precision:
+Gaussian factors ``exp(-q)`` with ``q > 40`` (below ``5e-18``), ``erf(z)`` for
+``z >= 6`` (exactly 1.0 in double precision) and the view angles of pairs that do not
+block (the lane kernel skips a pair of birds when it can matter in none of the
+chunk's flocks).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from typing import NamedTuple
 
 import numba
@@ -48,8 +56,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from vformation_env import lanes
 from vformation_env.config import FlockConfig
+from vformation_env.wash import wash
 
 __all__ = [
+    "MAX_MAGNITUDE",
+    "MIN_SPEED",
     "FitnessTerms",
     "as_flock_arrays",
     "fitness",
@@ -59,12 +70,13 @@ __all__ = [
     "state_fitness",
 ]
 
-_SQRT2_8 = 8.0 * math.sqrt(2.0)
-#: exp(-q) for q above this is below 5e-18: such a term cannot change any result
-#: beyond 1e-12 (it is added to sums of order one that are then squared).
-_EXP_CUTOFF = 40.0
-#: erf(z) is exactly 1.0 in double precision for z >= 6 (erfc(6) ~ 2e-17).
-_ERF_SATURATED = 6.0
+#: Largest coordinate magnitude ``|x|``, ``|v|`` of a bird in the flock that
+#: :func:`fitness` accepts: ``J`` squares distances and speeds, which overflow from
+#: about ``1.3e154``; below ``1e100`` every square and product is far from it.
+MAX_MAGNITUDE = 1e100
+#: Smallest non-zero speed :func:`fitness` accepts: below it the squared speed is
+#: subnormal (or zero) and the heading ``v / ||v||`` loses its precision.
+MIN_SPEED = math.sqrt(sys.float_info.min)
 
 
 class FitnessTerms(NamedTuple):
@@ -167,20 +179,8 @@ def state_fitness(pos, vel, alive, w, d0, lam, theta, scratch):
                 hi = cone_hi if (w - lat) >= t_ah else max(math.atan2(ahead, lat - w), cone_lo)
                 cv += (hi - lo) / theta
 
-            if lat >= lat_down:
-                if ahead > 0.0:
-                    dl = lat - lat_up
-                    da = ahead - d0
-                    q = 2.5 * (dl * dl + da * da)
-                    if q < _EXP_CUTOFF:
-                        z = _SQRT2_8 * (lat - lat_down)
-                        sm = 1.0 if z >= _ERF_SATURATED else math.erf(z)
-                        cos_ij = uxi * ux[j] + uyi * uy[j]
-                        up_sum += cos_ij * sm * math.exp(-q)
-            else:
-                q = 0.5 * (lat * lat / 0.3 + ahead * ahead / 0.7)
-                if q < _EXP_CUTOFF:
-                    up_sum += math.erf(_SQRT2_8 * (lat - lat_down)) * math.exp(-q)
+            # up- or downwash (vformation_env.wash; 0.0 where there is none)
+            up_sum += wash(ahead, lat, uxi * ux[j] + uyi * uy[j], lat_up, lat_down, d0)
         um_total += min(up_sum, 1.0)
 
     ub = n_alive - um_total
@@ -399,7 +399,11 @@ def fitness(
     Raises
     ------
     ValueError
-        Wrong shapes, NaN or inf, ``B < 2``, or a bird in the flock with zero speed.
+        Wrong shapes, NaN or inf, ``B < 2``, a bird in the flock with zero speed or a
+        speed below :data:`MIN_SPEED` (about ``1.5e-154``), or a coordinate of a bird
+        in the flock beyond :data:`MAX_MAGNITUDE` (``1e100``) in magnitude.
+    TypeError
+        ``config`` is not a :class:`~vformation_env.config.FlockConfig`.
 
     Examples
     --------
@@ -408,16 +412,40 @@ def fitness(
     >>> float(vf.fitness(pos, vel).J) < 1e-12
     True
     """
+    if config is not None and not isinstance(config, FlockConfig):
+        raise TypeError(f"config must be a FlockConfig or None, got {type(config).__name__}")
     pos_a, vel_a, alive_a = as_flock_arrays(pos, vel, alive)
     batch = pos_a.shape[:-2]
     n_birds = pos_a.shape[-2]
-    # the kernel's own test: a squared speed that underflows to 0 has no heading
-    speed_zero = (np.einsum("...i,...i->...", vel_a, vel_a) == 0.0) & alive_a
-    if np.any(speed_zero):
-        idx = np.argwhere(speed_zero)[0]
+    for name, arr in (("pos", pos_a), ("vel", vel_a)):
+        if arr.size and np.abs(arr).max() > MAX_MAGNITUDE:  # one reduction when all is well
+            huge = (np.abs(arr) > MAX_MAGNITUDE).any(axis=-1) & alive_a
+            if np.any(huge):
+                idx = np.argwhere(huge)[0]
+                value = float(np.max(np.abs(arr[tuple(idx)])))
+                raise ValueError(
+                    f"{name}: bird {int(idx[-1])} of the flock has a coordinate of magnitude "
+                    f"{value:.3g} (at batch index {tuple(int(i) for i in idx[:-1])}); "
+                    f"fitness accepts |{name}| <= MAX_MAGNITUDE = {MAX_MAGNITUDE:g} per "
+                    "coordinate (J squares them)"
+                )
+    # the kernel's test is a zero speed (no heading); below MIN_SPEED the squared speed
+    # is subnormal and the heading inaccurate
+    speed_sq = np.einsum("...i,...i->...", vel_a, vel_a)
+    slow = (speed_sq < MIN_SPEED * MIN_SPEED) & alive_a
+    if np.any(slow):
+        idx = np.argwhere(slow)[0]
+        where = f"(at batch index {tuple(int(i) for i in idx[:-1])})"
+        speed = math.sqrt(float(speed_sq[tuple(idx)]))
+        if speed == 0.0:
+            raise ValueError(
+                f"vel: bird {int(idx[-1])} of the flock has zero speed {where}; J needs a "
+                "heading for every bird in the flock"
+            )
         raise ValueError(
-            f"vel: bird {int(idx[-1])} of the flock has zero speed (at batch index "
-            f"{tuple(int(i) for i in idx[:-1])}); J needs a heading for every bird in the flock"
+            f"vel: bird {int(idx[-1])} of the flock has speed {speed:.3g} {where}; fitness "
+            f"accepts speeds >= MIN_SPEED = {MIN_SPEED:.3g} (below, the squared speed is "
+            "subnormal and the heading inaccurate)"
         )
     flat_pos = np.ascontiguousarray(pos_a.reshape(-1, n_birds, 2))
     flat_vel = np.ascontiguousarray(vel_a.reshape(-1, n_birds, 2))

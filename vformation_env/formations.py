@@ -1,4 +1,4 @@
-"""Flocks to start from: the ideal V and random flocks (``SPEC.md`` section 3).
+"""Flocks to start from: the ideal V and random flocks (``docs/model.md``, "Start states").
 
 Birds are numbered ``1..B`` from the left wing tip to the right wing tip, as in the
 paper's Figure 2; array index ``k`` holds bird ``k + 1``. The leader is bird

@@ -1,10 +1,13 @@
-"""The V-formation games of the paper's Section 5 (``SPEC.md`` section 6).
+"""The V-formation games of the paper's Section 5 (``docs/model.md``, "The games").
 
 A game is configuration: one frozen, validated dataclass per game
 (:class:`ReachGame`, :class:`RemoveBirdsGame`, :class:`RandomDisplacementGame`,
-:class:`AMPCAttackGame`), and a single engine, :class:`Game`, that runs any of them.
-Players are passed in (see :mod:`vformation_env.players`); nothing here knows how a
-player decides.
+:class:`AMPCAttackGame`). The dataclass is the game's declaration, which the one engine
+(:mod:`vformation_env.engine`) reads: the removal at ``t = 0`` and who chooses it
+(:attr:`GameSpec.removal_by_attacker`), the attack window and its budget ``R, M``, the
+counted window and the step budget. :class:`Game` runs any of them on that engine.
+Adding a game is adding a declaration (and its attacker player). Players are passed in
+(see :mod:`vformation_env.players`); nothing here knows how a player decides.
 
 Timing. At step ``t`` the controller chooses accelerations ``a(t)`` and, inside the
 attack window ``t < attack_steps``, the attacker chooses displacements ``d(t)``;
@@ -23,7 +26,7 @@ game                       attacker       attack_steps max_steps     counted ste
 
 Displacements are projected onto the attacker's budget by :func:`project_displacement`:
 at most ``R`` birds in the flock (those with the largest displacements) and magnitude
-at most ``M`` each.
+at most ``M`` each (the rule of :mod:`vformation_env.attack_budget`).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vformation_env.attack_budget import project_requests
 from vformation_env.config import FlockConfig, check_int, check_real
 from vformation_env.formations import Seed, as_generator, random_flock, sample_ideal_v
 from vformation_env.state import FlockState
@@ -51,6 +55,7 @@ __all__ = [
     "project_displacement",
     "random_displacement",
     "GAMES",
+    "GAME_ALIASES",
 ]
 
 Start = Literal["ideal_v", "random_flock"]
@@ -107,8 +112,25 @@ class GameSpec:
 
     @property
     def removes_birds(self) -> bool:
-        """Whether the attacker's move is a removal at ``t = 0``."""
+        """Whether the game removes birds at ``t = 0`` (named ones, or the attacker's)."""
         return False
+
+    @property
+    def removed(self) -> tuple[int, ...] | None:
+        """The birds the game removes at ``t = 0``, numbered ``1..B``; None when none
+        are named (no removal, or the attacker chooses them)."""
+        return None
+
+    @property
+    def removal_count(self) -> int:
+        """``R`` of the removal at ``t = 0`` (0: no removal)."""
+        return 0
+
+    @property
+    def removal_by_attacker(self) -> bool:
+        """Whether the attacker's move at ``t = 0`` is a removal it chooses: the one
+        place every consumer (match loop, environments, spaces, experiments) asks."""
+        return self.removes_birds and self.removed is None
 
     def initial_state(self, rng: Seed = None) -> FlockState:
         """Draw the start state (before any removal)."""
@@ -160,10 +182,12 @@ class RemoveBirdsGame(GameSpec):
     Parameters
     ----------
     removed : tuple of int, optional
-        Birds removed, numbered ``1..B`` as in the paper (bird 1 = left tip). When
-        omitted the attacker player chooses ``n_remove`` birds at ``t = 0``.
+        Birds removed, numbered ``1..B`` as in the paper (bird 1 = left tip): ``1 ..
+        B - 2`` distinct birds (at least 2 stay in the flock). When omitted the
+        attacker player chooses ``n_remove`` birds at ``t = 0``.
     n_remove : int, default 1
-        ``R``; must equal ``len(removed)`` when ``removed`` is given.
+        ``R``, in ``[1, B - 2]``; must equal ``len(removed)`` when ``removed`` is
+        given. The game needs ``B >= 3``.
     m : int, default 40
         Step budget (Table 1: 40, Table 2: 30).
     """
@@ -177,12 +201,25 @@ class RemoveBirdsGame(GameSpec):
         super().__post_init__()
         n_birds = self.flock.n_birds
         object.__setattr__(self, "m", check_int("m", self.m, low=1))
-        if self.removed is not None:
-            removed = tuple(
-                check_int("removed", b, low=1, high=n_birds) for b in np.atleast_1d(self.removed)
+        if n_birds < 3:
+            raise ValueError(
+                f"n_birds must be >= 3 for the remove-birds game (R = 1 .. B - 2 birds are "
+                f"removed, at least 2 stay in the flock), got {n_birds}"
             )
-            if len(set(removed)) != len(removed):
-                raise ValueError(f"removed must name distinct birds, got {self.removed!r}")
+        most = n_birds - 2
+        if self.removed is not None:
+            listing = (
+                f"removed must list 1..{most} distinct birds in 1..{n_birds}, got {self.removed!r}"
+            )
+            try:
+                birds = np.atleast_1d(np.asarray(self.removed))
+            except ValueError:  # a ragged nesting
+                raise ValueError(listing) from None
+            if birds.ndim != 1:
+                raise ValueError(listing)
+            removed = tuple(check_int("removed", b, low=1, high=n_birds) for b in birds.tolist())
+            if not 1 <= len(set(removed)) == len(removed) <= most:
+                raise ValueError(listing)
             object.__setattr__(self, "removed", tuple(sorted(removed)))
             n = len(removed) if self.n_remove is None else self.n_remove
             if n != len(removed):
@@ -192,8 +229,7 @@ class RemoveBirdsGame(GameSpec):
             object.__setattr__(self, "n_remove", n)
         else:
             n = 1 if self.n_remove is None else self.n_remove
-            object.__setattr__(self, "n_remove", n)
-        check_int("n_remove", self.n_remove, low=1, high=n_birds - 2)
+            object.__setattr__(self, "n_remove", check_int("n_remove", n, low=1, high=most))
 
     @property
     def max_steps(self) -> int:
@@ -202,6 +238,10 @@ class RemoveBirdsGame(GameSpec):
     @property
     def removes_birds(self) -> bool:
         return True
+
+    @property
+    def removal_count(self) -> int:
+        return int(self.n_remove or 0)
 
 
 @dataclass(frozen=True)
@@ -214,7 +254,8 @@ class _DisplacementGame(GameSpec):
         Largest displacement magnitude, ``M >= 0``.
     R : int, default 1
         Birds displaced per attack step, ``1 <= R <= B`` (the paper does not say; 1
-        fits its success rates best, SPEC section 6).
+        fits its success rates best: docs/model.md, "Readings where the paper is
+        ambiguous").
     attack_steps : int, default 20
         Length of the attack window ``t = 0 .. attack_steps - 1``.
     recovery_steps : int, default 20
@@ -235,7 +276,10 @@ class _DisplacementGame(GameSpec):
         set_(self, "attack_steps", check_int("attack_steps", self.attack_steps, low=0))
         set_(self, "recovery_steps", check_int("recovery_steps", self.recovery_steps, low=0))
         if self.attack_steps + self.recovery_steps < 1:
-            raise ValueError("attack_steps + recovery_steps must be >= 1")
+            raise ValueError(
+                "attack_steps + recovery_steps must be >= 1, got "
+                f"{self.attack_steps} + {self.recovery_steps}"
+            )
 
     @property
     def max_steps(self) -> int:
@@ -281,6 +325,8 @@ GAMES: dict[str, type[GameSpec]] = {
     "ampc_attack": AMPCAttackGame,
 }
 _ALIASES = {"rbg": "remove_birds", "rdg": "random_displacement", "ampc": "ampc_attack"}
+#: The short names of the games (``"rbg"``, ...) and the canonical name each stands for.
+GAME_ALIASES = _ALIASES
 
 
 def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -> GameSpec:
@@ -314,8 +360,6 @@ def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -
         raise ValueError(
             f"unknown parameter(s) {sorted(unknown)} for game {key!r}; allowed: {sorted(allowed)}"
         )
-    if cls is RemoveBirdsGame and "removed" in params and params["removed"] is not None:
-        params["removed"] = tuple(np.atleast_1d(params["removed"]).tolist())
     return cls(**params, **common)
 
 
@@ -343,14 +387,10 @@ def project_displacement(
         raise ValueError(f"disp must have shape {alive.shape + (2,)}, got {d.shape}")
     if not np.all(np.isfinite(d)):
         raise ValueError("disp contains NaN or infinite values")
-    d = np.where(alive[:, None], d, 0.0)
-    norm = np.linalg.norm(d, axis=1)
-    keep = np.zeros(alive.shape, dtype=bool)
-    order = np.argsort(-norm, kind="stable")[:n_displaced]
-    keep[order] = norm[order] > 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(norm > max_displacement, max_displacement / norm, 1.0)
-    return np.where(keep[:, None], d * scale[:, None], 0.0)
+    d = np.ascontiguousarray(np.where(alive[:, None], d, 0.0))
+    out = np.empty_like(d)
+    project_requests(d, int(n_displaced), float(max_displacement), out)
+    return out
 
 
 @dataclass(frozen=True)
@@ -390,70 +430,94 @@ class StepOutcome:
 class Game:
     """Runs one game of a :class:`GameSpec`: state, clock, outcome.
 
+    A thin front of the engine: it holds a one-flock
+    :class:`~vformation_env.engine.FlockBatch` (scripted players: raw world-frame
+    accelerations and displacements) and steps it with the compiled step every
+    environment uses, so a game played here and one played through an environment
+    are one computation.
+
     Parameters
     ----------
     spec : GameSpec
 
     Notes
     -----
-    Call :meth:`reset`, apply :meth:`remove` once at ``t = 0`` for RBG (done by
-    :meth:`reset` when the spec names the birds), then :meth:`step` until
-    ``terminated`` or ``truncated``.
+    Call :meth:`reset`, apply :meth:`remove` once at ``t = 0`` when the attacker
+    chooses the removal (:attr:`GameSpec.removal_by_attacker`; named birds are removed
+    by :meth:`reset`), then :meth:`step` until ``terminated`` or ``truncated``.
     """
 
     def __init__(self, spec: GameSpec) -> None:
         if not isinstance(spec, GameSpec):
             raise ValueError(f"spec must be a GameSpec, got {type(spec).__name__}")
+        from vformation_env.engine import EnvOptions, FlockBatch  # the engine imports us
+
         self.spec = spec
+        self._batch = FlockBatch(
+            spec, EnvOptions(), 1, controller_agent=False, attacker_agent=False
+        )
         self.state: FlockState | None = None
-        self.t = 0
-        self.won = False
-        self.convergence_step: int | None = None
-        self.collisions = 0
         self.J_history: list[float] = []
-        self.removal_pending = False
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, rng: Seed = None, state: FlockState | None = None) -> FlockState:
         """Start a game from a drawn (or given) state; applies a named removal."""
-        self.state = state if state is not None else self.spec.initial_state(rng)
-        self.t = 0
-        self.won = False
-        self.convergence_step = None
-        self.collisions = 0
+        from vformation_env.engine import FIRST
+
+        start = state if state is not None else self.spec.initial_state(rng)
+        b = self._batch
+        b.start(FIRST, start.pos[None], start.vel[None], start.alive[None])
         self.J_history = []
-        self.removal_pending = False
-        if self.spec.removes_birds:
-            removed = getattr(self.spec, "removed", None)
-            if removed is None:
-                self.removal_pending = True
-                return self.state
-            self.state = self.state.remove(np.asarray(removed) - 1)
-        self._record_j()
+        self.state = self._snapshot()
+        if not self.removal_pending:
+            self.J_history.append(float(b.J[0]))
         return self.state
 
     def remove(self, birds: ArrayLike) -> FlockState:
         """The attacker's one-shot removal in RBG (0-based indices), at ``t = 0`` only."""
-        if not self.removal_pending:
+        if self.state is None or not self.removal_pending:
             raise RuntimeError(
                 "remove() is only allowed once, at t = 0 of an RBG without named birds"
             )
-        idx = np.unique(np.asarray(birds, dtype=np.int64).reshape(-1))
-        n_remove = self.spec.n_remove  # type: ignore[attr-defined]
-        if idx.size != n_remove:
-            raise ValueError(
-                f"the removal must name exactly R = {n_remove} distinct birds, got {birds!r}"
-            )
-        assert self.state is not None
-        self.state = self.state.remove(idx)
-        self.removal_pending = False
-        self._record_j()
+        self._batch.remove(0, np.asarray(birds))
+        self.state = self._snapshot()
+        self.J_history.append(float(self._batch.J[0]))
         return self.state
+
+    def _snapshot(self) -> FlockState:
+        b = self._batch
+        return FlockState(b.pos[0], b.vel[0], b.alive[0])
+
+    # ------------------------------------------------------------------ the clock
+    @property
+    def t(self) -> int:
+        """The time index of the current state."""
+        return int(self._batch.t[0])
+
+    @property
+    def won(self) -> bool:
+        """Whether the controller has won."""
+        return self._batch.won(0)
+
+    @property
+    def convergence_step(self) -> int | None:
+        """The winning step, counted from the start of the counted window (None until won)."""
+        return self._batch.convergence_step(0)
+
+    @property
+    def collisions(self) -> int:
+        """Colliding pairs so far, summed over the steps."""
+        return int(self._batch.total_collisions[0])
+
+    @property
+    def removal_pending(self) -> bool:
+        """Whether the attacker's removal is due (before the first step)."""
+        return bool(self._batch.pending[0])
 
     @property
     def done(self) -> bool:
-        """Whether the game is over (won, or budget spent)."""
-        return self.won or self.t >= self.spec.max_steps
+        """Whether the game is over (won, budget spent, or a bird stopped dead)."""
+        return self.won or self.t >= self.spec.max_steps or self._batch.outcome(0) != "running"
 
     @property
     def attacking(self) -> bool:
@@ -464,15 +528,6 @@ class Game:
         """Whether ``J(s_t)`` counts for the outcome."""
         return self.spec.counted_from <= t <= self.spec.max_steps
 
-    def _record_j(self) -> float:
-        assert self.state is not None
-        j_val = float(self.state.fitness(self.spec.flock).J)
-        self.J_history.append(j_val)
-        if not self.won and self.counted(self.t) and j_val < self.spec.flock.phi:
-            self.won = True
-            self.convergence_step = self.t - self.spec.counted_from
-        return j_val
-
     def step(self, acc: ArrayLike | None, disp: ArrayLike | None = None) -> StepOutcome:
         """Apply the controller's accelerations and (in the window) the attacker's displacements.
 
@@ -481,8 +536,8 @@ class Game:
         acc : array_like, shape ``(B, 2)``, or None
             Accelerations; clipped onto ``rho * ||v||``; ignored for removed birds.
         disp : array_like, shape ``(B, 2)``, or None
-            Displacements; ignored outside the attack window, otherwise projected by
-            :func:`project_displacement`.
+            Displacements; ignored outside the attack window, otherwise projected onto
+            the budget (:func:`project_displacement`'s rule).
         """
         if self.state is None:
             raise RuntimeError("call reset() before step()")
@@ -492,31 +547,28 @@ class Game:
             )
         if self.done:
             raise RuntimeError("the game is over; call reset()")
-        n_birds = self.state.n_birds
-        if acc is not None:
-            acc = _finite_action("acc", acc, (n_birds, 2))
-        applied = np.zeros((n_birds, 2))
+        b = self._batch
+        shape = (self.state.n_birds, 2)
+        acc_a = np.zeros(shape) if acc is None else _finite_action("acc", acc, shape)
+        disp_a = None
         if self.attacking and disp is not None and self.spec.displaced_per_step > 0:
-            disp = _finite_action("disp", disp, (n_birds, 2))
-            applied = project_displacement(
-                disp, self.state.alive, self.spec.displaced_per_step, self.spec.displacement_bound
-            )
-        self.state, hits = self.state.step(acc, applied, self.spec.flock)
-        self.collisions += hits
-        self.t += 1
-        j_val = self._record_j()
-        terms = self.state.fitness(self.spec.flock)
+            disp_a = np.ascontiguousarray(_finite_action("disp", disp, shape)[None])
+        b.advance(np.ascontiguousarray(acc_a[None]), disp_a)
+        self.state = self._snapshot()
+        j_val = float(b.J[0])
+        self.J_history.append(j_val)
+        _, vm, cv, ub = b.fit[0].tolist()
         return StepOutcome(
             state=self.state,
             t=self.t,
             J=j_val,
-            vm=float(terms.vm),
-            cv=float(terms.cv),
-            ub=float(terms.ub),
-            collisions=hits,
-            displacement=applied,
-            terminated=self.won,
-            truncated=not self.won and self.t >= self.spec.max_steps,
+            vm=vm,
+            cv=cv,
+            ub=ub,
+            collisions=int(b.hits[0]),
+            displacement=b.disp[0].copy(),
+            terminated=bool(b.terminated[0]),
+            truncated=bool(b.truncated[0]),
         )
 
 

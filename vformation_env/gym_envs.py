@@ -8,7 +8,7 @@ The registered ids (``vformation/Reach-v0`` ...) build their opponents by name i
 :mod:`vformation.envs`; see :mod:`vformation_env.registration`.
 
 Both are thin layers over the game's :class:`~vformation_env.games.GameSpec` and the
-compiled step of :class:`~vformation_env.env_core.FlockBatch`; spaces and the learning
+compiled step of :class:`~vformation_env.engine.FlockBatch`; spaces and the learning
 view are described in :mod:`vformation_env.spaces`.
 
 Rendering (``render_mode="rgb_array"`` or ``"human"``) draws the flock with
@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vformation_env import rendering
-from vformation_env.env_core import (
+from vformation_env.engine import (
     FIRST,
     FlockBatch,
     as_action,
@@ -69,9 +69,9 @@ def check_render_mode(render_mode: str | None) -> str | None:
 def game_title(spec: GameSpec) -> str:
     """A short name of the game for the heads-up line, e.g. ``"RBG bird 2"``."""
     if spec.removes_birds:
-        removed = getattr(spec, "removed", None)
+        removed = spec.removed
         if removed is None:
-            return f"RBG R={spec.n_remove}"  # type: ignore[attr-defined]
+            return f"RBG R={spec.removal_count}"
         return ("RBG bird " if len(removed) == 1 else "RBG birds ") + ",".join(map(str, removed))
     if spec.attack_window > 0:
         short = "RDG" if spec.name == "random_displacement" else "AMPC game"
@@ -80,7 +80,7 @@ def game_title(spec: GameSpec) -> str:
 
 
 class FlockFrames:
-    """Frames of the flocks of a :class:`~vformation_env.env_core.FlockBatch`, for the
+    """Frames of the flocks of a :class:`~vformation_env.engine.FlockBatch`, for the
     environments' ``render()``.
 
     One :class:`~vformation_env.rendering.FlockRenderer` per flock drawn (each keeps
@@ -119,7 +119,7 @@ class FlockFrames:
         if renderer is None:
             # looked up on the module at call time, so that tests can replace it
             renderer = self._renderers[k] = rendering.FlockRenderer()
-        t = int(batch.clock[k, 0])
+        t = int(batch.t[k])
         j_val, vm, cv, ub = batch.fit[k].tolist()
         info: dict[str, Any] = {"t": t, "J": j_val, "vm": vm, "cv": cv, "ub": ub}
         if horizon is not None:
@@ -261,11 +261,7 @@ class _OneSideEnv(gym.Env):
             pos, vel = draw_start_states(self.game_spec, self._np_random, 1, exact=True)
             self._batch.start(FIRST, pos, vel)
         else:
-            if not isinstance(state, FlockState) or state.n_birds != self.n_birds:
-                raise ValueError(
-                    f"options['state'] must be a FlockState of {self.n_birds} birds, got {state!r}"
-                )
-            self._batch.start(FIRST, state.pos[None], state.vel[None], state.alive[None])
+            self._batch.start_from(state)
         self._after_start()
         self._done = False
         self._horizon = None
@@ -338,7 +334,7 @@ class ControllerEnv(_OneSideEnv):
     ``||a_i|| <= rho * ||v_i||``, while a scripted attacker may remove birds at the
     start (RBG) or displace ``R`` birds by up to ``M`` during an attack window (RDG,
     AMPC game). The agent wins when ``J < phi`` at a counted step (``J``: the paper's
-    fitness; see ``SPEC.md`` sections 1, 2 and 6). Games: ``"reach"`` (from a random
+    fitness; see ``docs/model.md``). Games: ``"reach"`` (from a random
     flock, no attacker), ``"remove_birds"``, ``"random_displacement"``,
     ``"ampc_attack"``.
 
@@ -482,8 +478,7 @@ class ControllerEnv(_OneSideEnv):
             disp = as_action("the attacker player's displacement", move, self._disp_shape)
             disp = disp.reshape(self._acc_shape)
         b.advance(acc, disp)
-        reward, flags = b.floats[0, 4], b.ints[0]
-        return self._finish(float(reward), bool(flags[5]), bool(flags[6]))
+        return self._finish(*b.step_result(0))
 
 
 class AttackerEnv(_OneSideEnv):
@@ -593,8 +588,7 @@ class AttackerEnv(_OneSideEnv):
                 raise ValueError("the attacker's action contains NaN or infinite values")
             if b.pending[0]:
                 reward = -b.remove(0, b.removal_from_scores(0, move))
-                won = bool(b.clock[0, 1] == 1)
-                return self._finish(reward, won, False)
+                return self._finish(reward, b.won(0), False)
             disp = None
         else:
             disp = move.reshape(self._acc_shape)
@@ -604,5 +598,5 @@ class AttackerEnv(_OneSideEnv):
         # the horizon AMPC used for this step, for the heads-up line of the frames
         h = c_info.get("horizon") if isinstance(c_info, dict) else None
         self._horizon = None if h is None else int(h)
-        reward, flags = b.floats[0, 4], b.ints[0]
-        return self._finish(-float(reward), bool(flags[5]), bool(flags[6]))
+        reward, terminated, truncated = b.step_result(0)
+        return self._finish(-reward, terminated, truncated)

@@ -13,8 +13,10 @@ That needs ``exp``, ``atan`` and ``erf`` as plain arithmetic (:func:`exp_neg`,
 :func:`atan_small`, :func:`erf_small`; :func:`cos_sin` serves the planners' polar
 decoding). ``erf`` is needed only where it has not saturated (``|z| < 6``): the wash
 pass takes ``erf(z)`` as ``sign(z)``, and the lanes that need more are packed together
-and corrected by a vector pass over them. The geometry (``ahead``, ``lat``) and the view-cone tests
-use the same operations as ``state_fitness``, so the decisions that make ``J`` jump
+and corrected by a vector pass over them. The wash term is the vectorised twin of
+:func:`vformation_env.wash.wash` (the rule and its constants are defined there, once;
+the scalar kernel and the renderer call it). The geometry (``ahead``, ``lat``) and the
+view-cone tests use the same operations as ``state_fitness``, so the decisions that make ``J`` jump
 (in front or behind, blocking or not) are the scalar kernel's, bit for bit; the values
 agree to a few units in the last place (``tests/test_lanes.py``).
 
@@ -32,6 +34,15 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
+from vformation_env.wash import (
+    DOWNWASH_AHEAD_VAR,
+    DOWNWASH_LAT_VAR,
+    ERF_SATURATED,
+    ERF_SLOPE,
+    EXP_CUTOFF,
+    upwash_exponent,
+)
+
 __all__ = [
     "LANES",
     "THETA_LIMIT",
@@ -46,11 +57,9 @@ __all__ = [
 #: chunk's arrays stay in the L1 cache.
 LANES = 64
 
-_SQRT2_8 = 8.0 * math.sqrt(2.0)
-_EXP_CUTOFF = 40.0  # same exact skips as fitness.py
-_ERF_SATURATED = 6.0
-_HALF_INV_03 = 0.5 / 0.3
-_HALF_INV_07 = 0.5 / 0.7
+# the downwash exponent's divisions as multiplications (the constants: vformation_env.wash)
+_HALF_INV_03 = 0.5 / DOWNWASH_LAT_VAR
+_HALF_INV_07 = 0.5 / DOWNWASH_AHEAD_VAR
 
 # exp(-q) = 2**-m * exp(-r) with m = round(q / ln 2), |r| <= ln(2) / 2 (Cody-Waite
 # split of ln 2), 2**-m by writing its exponent field (exact), exp(-r) by a degree-11
@@ -213,7 +222,7 @@ def atan_small(x):  # pragma: no cover - compiled
 def erf_small(z):  # pragma: no cover - compiled
     """``erf(z)`` for ``|z| <= 6`` in plain arithmetic (vectorisable; finite for any
     finite ``z``, but only accurate up to 6)."""
-    a = min(abs(z), _ERF_SATURATED)
+    a = min(abs(z), ERF_SATURATED)
     t = a * a
     small = a * horner(_ERF_SMALL, t)
     g_mid = horner(_ERFCX_MID, (a - _MID_C) * _MID_S)
@@ -264,10 +273,15 @@ def _ahead_lateral(px, py, ux, uy, i, j, k):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _wash_exponent(ahead, lat, lat_up, lat_down, d0):  # pragma: no cover - compiled
-    """``q`` of the upwash (``lat >= lat_down``) or downwash Gaussian ``exp(-q)``."""
-    dl = lat - lat_up
-    da = ahead - d0
-    q_up = 2.5 * (dl * dl + da * da)
+    """``q`` of the upwash (``lat >= lat_down``) or downwash Gaussian ``exp(-q)``.
+
+    Both computed and one selected (no branch, so the loop over lanes vectorises).
+    ``q_up`` is :func:`vformation_env.wash.upwash_exponent` itself; ``q_down`` is
+    :func:`~vformation_env.wash.downwash_exponent` with its two divisions turned into
+    multiplications by constants (a vector division is several times slower), so it
+    may differ from the scalar kernel's in the last place (``tests/test_lanes.py``).
+    """
+    q_up = upwash_exponent(ahead, lat, lat_up, d0)
     q_down = lat * lat * _HALF_INV_03 + ahead * ahead * _HALF_INV_07
     return q_up if lat >= lat_down else q_down
 
@@ -365,7 +379,7 @@ def chunk_fitness(
                 lt[k] = lat
                 qq[k] = q
                 n_block += 1 if front & ((lat - w) < tan_theta * ahead) else 0
-                wash = front & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
+                wash = front & (q < EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
                 n_wash += 1 if wash else 0
             if n_block > 0:
                 # clear view: as state_fitness, with both edges of the blocked
@@ -385,21 +399,26 @@ def chunk_fitness(
                     cv[k] += (hi - lo) * inv_theta if blocks else 0.0
             if n_wash == 0:
                 continue
-            # upwash (in front, lateral >= w - lambda) or downwash (behind it)
+            # upwash (in front, lateral >= w - lambda) or downwash (behind it): the
+            # vectorised twin of vformation_env.wash.wash, which cannot be called here
+            # (its branches and math.erf/math.exp would stop LLVM vectorising the loop
+            # over lanes). The same decisions (ahead, lat_down, EXP_CUTOFF,
+            # ERF_SATURATED) as selects, exp and erf as polynomials; the values agree
+            # to a few ulps (tests/test_lanes.py holds the two equal term by term).
             n_erf = 0
             for k in range(n):
                 ahead = ah[k]
                 lat = lt[k]
                 q = qq[k]
                 upwash = lat >= lat_down
-                active = (ahead >= 0.0) & (q < _EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
-                z = _SQRT2_8 * (lat - lat_down)
+                active = (ahead >= 0.0) & (q < EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
+                z = ERF_SLOPE * (lat - lat_down)
                 sm = 1.0 if z >= 0.0 else -1.0  # erf(z) where it has saturated
                 cos_ij = ux[i, k] * ux[j, k] + uy[i, k] * uy[j, k]
                 factor = cos_ij if upwash else 1.0
-                fe = factor * exp_neg(q if q < _EXP_CUTOFF else 0.0) if active else 0.0
+                fe = factor * exp_neg(q if q < EXP_CUTOFF else 0.0) if active else 0.0
                 up[k] += fe * sm
-                needs_erf = abs(z) < _ERF_SATURATED
+                needs_erf = abs(z) < ERF_SATURATED
                 erf_z[k] = z
                 erf_w[k] = fe if needs_erf else 0.0
                 n_erf += 1 if needs_erf & active else 0

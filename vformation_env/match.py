@@ -115,9 +115,7 @@ def play_match(
     """
     start = time.perf_counter()
     s_state, s_ctrl, s_att = match_seeds(seed)
-    needs_attacker = spec.attack_window > 0 or (
-        spec.removes_birds and getattr(spec, "removed", None) is None
-    )
+    needs_attacker = spec.attack_window > 0 or spec.removal_by_attacker
     if needs_attacker and attacker is None:
         raise ValueError(f"game {spec.name!r} needs an attacker player")
     controller.reset(seed=s_ctrl)
@@ -132,8 +130,8 @@ def play_match(
         idx = np.flatnonzero(np.asarray(mask).reshape(-1) > 0)
         game.remove(idx)
         removed = idx.tolist()
-    elif spec.removes_birds:
-        removed = (np.asarray(spec.removed) - 1).tolist()  # type: ignore[attr-defined]
+    elif spec.removed is not None:
+        removed = (np.asarray(spec.removed) - 1).tolist()
     horizons: list[int] = []
     while not game.done:
         obs = observe(game)

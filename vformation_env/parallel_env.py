@@ -1,12 +1,17 @@
-"""The V-formation games as a two-player PettingZoo environment.
+"""The V-formation games as a PettingZoo environment: the controller and, where it has a
+move, the attacker.
 
 =====================  ==============================================================
 Creation               ``vformation_env.parallel_env(game="remove_birds")``,
                        ``vformation_env.env(...)`` (AEC)
 Actions                continuous
 Parallel API           yes
-Agents                 ``["controller", "attacker"]``; ``["controller"]`` when the
-                       attacker has no move (``reach``, RBG with named birds)
+Agents                 ``["controller", "attacker"]`` in ``random_displacement``,
+                       ``ampc_attack`` and ``remove_birds`` with ``removed=None``;
+                       ``["controller"]`` alone where the attacker has no move:
+                       ``reach``, ``remove_birds`` with named birds (the default
+                       ``removed=(2,)``) and a displacement game with
+                       ``attack_steps=0`` (``possible_agents`` lists them)
 Action shape           controller ``(2 B,)``; attacker ``(2 B,)`` (displacements) or
                        ``(B,)`` (RBG removal scores); ``B = 7``
 Action values          ``[-1, 1]`` (``action_mode="raw"``: accelerations ``(B, 2)``,
@@ -21,15 +26,18 @@ State shape            not provided (the game is of full information: the
 
 A controller steers a flock of ``B`` birds into a V-formation (``J < phi``); an
 attacker tries to stop it, by removing ``R`` birds at the start (``"remove_birds"``,
-RBG) or by displacing ``R`` birds by up to ``M`` at each step of an attack window of
-20 steps (``"random_displacement"`` and ``"ampc_attack"``: the env does not care who
-attacks, an RL agent or a scripted player driving the ``"attacker"`` agent). In
-``"reach"`` the flock starts as a random flock and there is no attacker. The model,
-the games and their timing are those of ``SPEC.md`` (sections 1, 2 and 6).
+RBG, with ``removed=None``: the attacker agent chooses them) or by displacing ``R``
+birds by up to ``M`` at each step of an attack window of 20 steps
+(``"random_displacement"`` and ``"ampc_attack"``: the env does not care who attacks,
+an RL agent or a scripted player driving the ``"attacker"`` agent). In ``"reach"``
+the flock starts as a random flock and there is no attacker; in ``"remove_birds"``
+with named birds (``removed=(2,)``, the default) the removal is part of the game
+and applied at ``reset``: both have the ``"controller"`` agent alone. The model,
+the games and their timing are those of ``docs/model.md``.
 
 Observations
 ------------
-Both agents receive the same observation (full information). ``obs_mode="full"``
+Every agent receives the same observation (full information). ``obs_mode="full"``
 (default) gives the players' full observation dict (what scripted players act on):
 positions, velocities, the mask of the birds in the flock, the time index and the
 phase (0: the RBG removal is due, 1: attack window, 2: no attack). A removed bird's
@@ -41,7 +49,7 @@ formulas are in :mod:`vformation_env.spaces`.
 
 Actions
 -------
-Both agents act simultaneously at every step. The controller's action (normalized)
+The live agents act simultaneously at every step. The controller's action (normalized)
 gives each bird the acceleration ``rho * ||v_i|| * u_i``, scaled back onto the control
 bound. The attacker's displacement action gives ``d_i = M * u_i``, projected onto the
 ``R`` birds with the largest displacements and magnitude ``M``; it is ignored outside
@@ -49,8 +57,13 @@ the attack window ``t < 20``. In RBG the attacker's action at the first step is 
 score per bird and removes the ``R`` highest-scored birds: that step is the removal
 only (the controller's action is ignored, ``t`` stays 0, as in
 :class:`~vformation_env.games.Game`); the attacker's later actions are ignored. With
-the relative view, actions are read in its heading frame. NaN, infinite values and a
-wrong shape raise :class:`ValueError`, even for an action that is then ignored.
+the relative view, actions are read in its heading frame. ``step`` takes a dict
+``{agent: action}`` holding exactly the live agents (another type raises
+:class:`TypeError`; a missing or an unknown key :class:`ValueError`). Finite values
+of any size are valid (a huge request is scaled onto the bound, without overflow);
+NaN, infinite values, None and a wrong shape raise :class:`ValueError`, even for an
+action that is then ignored. The AEC form checks each action at its own turn: an
+invalid one is refused before it is stored, and the same agent may act again.
 
 Rewards
 -------
@@ -100,13 +113,15 @@ Version History
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from pettingzoo import AECEnv, ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from vformation_env.env_core import (
+from vformation_env.engine import (
     FIRST,
     FlockBatch,
     as_action,
@@ -132,7 +147,8 @@ ATTACKER = "attacker"
 
 
 class VFormationParallelEnv(ParallelEnv):
-    """The two-player V-formation game (see the module docstring).
+    """A V-formation game, controller against attacker (see the module docstring; the
+    attacker is an agent only where it has a move: :attr:`possible_agents`).
 
     Parameters
     ----------
@@ -140,7 +156,7 @@ class VFormationParallelEnv(ParallelEnv):
     render_mode : {None, "rgb_array", "human"}
     **config
         ``obs_mode``, ``action_mode``, ``outcome_bonus``, game parameters and flock
-        constants (see :func:`vformation_env.env_core.build_game`).
+        constants (see :func:`vformation_env.engine.build_game`).
     """
 
     metadata = {
@@ -202,6 +218,11 @@ class VFormationParallelEnv(ParallelEnv):
             ``{"state": FlockState}`` starts from that state (a named RBG removal is
             applied to it); other keys are ignored.
         """
+        if seed is not None:
+            is_int = isinstance(seed, int | np.integer) and not isinstance(seed, bool)
+            if not is_int or seed < 0:
+                error = ValueError if is_int else TypeError
+                raise error(f"seed must be a non-negative int or None, got {seed!r}")
         if seed is not None or self._seeds is None:
             self._seeds = np.random.SeedSequence(seed)
             self._episode = 0
@@ -213,11 +234,7 @@ class VFormationParallelEnv(ParallelEnv):
             pos, vel = draw_start_states(self.game_spec, self.np_random, 1, exact=True)
             self._batch.start(FIRST, pos, vel)
         else:
-            if not isinstance(state, FlockState) or state.n_birds != self.n_birds:
-                raise ValueError(
-                    f"options['state'] must be a FlockState of {self.n_birds} birds, got {state!r}"
-                )
-            self._batch.start(FIRST, state.pos[None], state.vel[None], state.alive[None])
+            self._batch.start_from(state)
         self.agents = list(self.possible_agents)
         self._frames.reset()
         if self.render_mode == "human":
@@ -239,9 +256,19 @@ class VFormationParallelEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError("the game is over (or was never started): call reset()")
+        if type(actions) is not dict and not isinstance(actions, Mapping):
+            raise TypeError(
+                f"actions must be a dict {{agent: action}} with one action per live agent "
+                f"{self.agents}, got {type(actions).__name__}"
+            )
         missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions must hold one action per live agent; missing {missing}")
+        if missing or len(actions) > len(self.agents):
+            unknown = [a for a in actions if a not in self.agents]
+            raise ValueError(
+                f"actions must hold one action per live agent {self.agents} and nothing "
+                f"else (the agents of game {self.game_spec.name!r}); missing {missing}, "
+                f"unknown key(s) {unknown}"
+            )
         b = self._batch
         acc = as_action(
             "the controller's action", actions[CONTROLLER], self.action_spaces[CONTROLLER].shape
@@ -252,10 +279,11 @@ class VFormationParallelEnv(ParallelEnv):
                 "the attacker's action", actions[ATTACKER], self.action_spaces[ATTACKER].shape
             )
         if b.pending[0]:
-            if not (np.all(np.isfinite(acc)) and np.all(np.isfinite(move))):
-                raise ValueError("an action contains NaN or infinite values")
+            for agent, arr in ((CONTROLLER, acc), (ATTACKER, move)):
+                if not np.all(np.isfinite(arr)):
+                    raise ValueError(f"the {agent}'s action contains NaN or infinite values")
             reward = b.remove(0, b.removal_from_scores(0, move))
-            terminated, truncated = bool(b.clock[0, 1] == 1), False
+            terminated, truncated = b.won(0), False
         else:
             disp = None
             if self._displaces:
@@ -263,9 +291,7 @@ class VFormationParallelEnv(ParallelEnv):
             elif move is not None and not np.all(np.isfinite(move)):
                 raise ValueError("the attacker's action contains NaN or infinite values")
             b.advance(acc, disp)
-            flags = b.ints[0]
-            reward = float(b.floats[0, 4])
-            terminated, truncated = bool(flags[5]), bool(flags[6])
+            reward, terminated, truncated = b.step_result(0)
         agents = self.agents
         rewards = {CONTROLLER: reward, ATTACKER: -reward}
         observations, infos = self._observe(agents)
@@ -277,6 +303,31 @@ class VFormationParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def check_action(self, agent: str, action: Any) -> np.ndarray:
+        """``action`` of ``agent`` as the float64 array :meth:`step` reads, checked.
+
+        What :meth:`step` checks of one agent's action, on its own: the AEC form
+        (:func:`env`) calls it at the agent's turn, so that an invalid action is
+        refused before it is stored.
+
+        Raises
+        ------
+        ValueError
+            ``agent`` is not an agent of this game, or ``action`` is None, not
+            real-valued, not of the shape of ``action_space(agent)``, or holds NaN or
+            infinite values.
+        """
+        space = self.action_spaces.get(agent)
+        if space is None:
+            raise ValueError(
+                f"unknown agent {agent!r}; the agents of game {self.game_spec.name!r} are "
+                f"{self.possible_agents}"
+            )
+        arr = as_action(f"the {agent}'s action", action, space.shape)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"the {agent}'s action contains NaN or infinite values")
+        return arr
 
     def _observe(self, agents: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
         """Observations and infos of ``agents`` (fresh objects for each)."""
@@ -314,7 +365,8 @@ class VFormationParallelEnv(ParallelEnv):
 
 
 def parallel_env(game: str | GameSpec = "reach", **kwargs: Any) -> VFormationParallelEnv:
-    """The two-player game as a PettingZoo :class:`~pettingzoo.ParallelEnv`.
+    """The game as a PettingZoo :class:`~pettingzoo.ParallelEnv` (agents: ``"controller"``,
+    and ``"attacker"`` where it has a move; see the module docstring).
 
     Parameters
     ----------
@@ -326,8 +378,34 @@ def parallel_env(game: str | GameSpec = "reach", **kwargs: Any) -> VFormationPar
     return VFormationParallelEnv(game, **kwargs)
 
 
+class _TurnCheckedAEC(parallel_to_aec_wrapper):
+    """PettingZoo's ``parallel_to_aec_wrapper`` that checks each action at its own turn.
+
+    The plain wrapper stores an action and hands all of them to the parallel
+    :meth:`~VFormationParallelEnv.step` at the last agent's turn: an invalid
+    controller action would be refused only at the attacker's turn, and every later
+    step would fail until ``reset()``. Here an invalid action raises at its own turn
+    and is not stored: the state is unchanged and the same agent may act again. A
+    finished agent must be stepped with ``None`` (PettingZoo's dead step).
+    """
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            if action is not None:
+                raise ValueError(
+                    f"agent {agent!r} is done (terminated or truncated): step it with "
+                    f"None, got {type(action).__name__}"
+                )
+        else:
+            self.env.check_action(agent, action)
+        super().step(action)
+
+
 def env(game: str | GameSpec = "reach", **kwargs: Any) -> AECEnv:
-    """The two-player game as a PettingZoo AEC environment (``parallel_to_aec`` of
-    :func:`parallel_env`): the agents act in turn, the game advances once all live
-    agents have acted."""
-    return parallel_to_aec(parallel_env(game, **kwargs))
+    """The game as a PettingZoo AEC environment (:func:`parallel_env` converted as
+    ``parallel_to_aec`` does): the agents act in turn, the game advances once all live
+    agents have acted. Each action is checked at its own turn (shape, real values,
+    finite): an invalid one raises :class:`ValueError` and leaves the environment as
+    it was, with the same agent to act."""
+    return OrderEnforcingWrapper(_TurnCheckedAEC(parallel_env(game, **kwargs)))

@@ -57,21 +57,27 @@ attacker chooses the birds) the attacker's action is a float32 ``Box(-1, 1, (B,)
 of scores in both modes: at ``t = 0`` the ``R`` birds in the flock with the highest
 scores are removed (ties: lower index first), so a player's 0/1 removal mask with
 ``R`` ones removes exactly those birds. Actions outside a box are not an error: the
-bound and the projection apply anyway. NaN, infinite values or a wrong shape raise
-:class:`ValueError`.
+bound and the projection apply anyway, to finite values of any size (up to the
+largest double; a request whose norm overflows is scaled onto the bound all the
+same). NaN, infinite values, None, a value that is not real-valued or a wrong shape
+raise :class:`ValueError` naming the agent's action: an invalid input, not a move.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from vformation_env.dynamics import onto_bound
 from vformation_env.fitness import as_flock_arrays
-from vformation_env.games import GameSpec
+
+if TYPE_CHECKING:
+    from vformation_env.games import GameSpec
 
 __all__ = [
     "OBS_CLIP",
@@ -79,6 +85,10 @@ __all__ = [
     "VEL_SCALE",
     "attacker_action_space",
     "controller_action_space",
+    "decode_acceleration",
+    "decode_accelerations",
+    "decode_displacement",
+    "decode_displacements",
     "full_observation_space",
     "relative_observation",
     "relative_observation_size",
@@ -134,7 +144,7 @@ def attacker_action_space(spec: GameSpec, action_mode: str) -> spaces.Box | None
     """
     n_birds = spec.flock.n_birds
     if spec.removes_birds:
-        if getattr(spec, "removed", None) is not None:
+        if not spec.removal_by_attacker:
             return None
         return spaces.Box(-1.0, 1.0, (n_birds,), dtype=np.float32)
     if spec.attack_window == 0 or spec.displaced_per_step == 0:
@@ -143,6 +153,116 @@ def attacker_action_space(spec: GameSpec, action_mode: str) -> spaces.Box | None
         return spaces.Box(-1.0, 1.0, (2 * n_birds,), dtype=np.float32)
     bound = spec.displacement_bound
     return spaces.Box(-bound, bound, (n_birds, 2), dtype=np.float64)
+
+
+# ------------------------------------------------------------------ decoding
+@numba.njit(cache=True, nogil=True, inline="always")
+def _huge_request(x, y, c, s, rotate, unit):
+    """Direction and size of a finite request whose norm overflows on the ordinary path.
+
+    The request is ``unit * Q^T (x, y)`` (the rotation by ``(c, s)`` when ``rotate``).
+    The ordinary path computes ``sqrt(x * x + y * y)`` of the decoded request, which is
+    ``inf`` from about ``1.3e154`` on; here ``(x, y)`` is first divided by its largest
+    component, so nothing overflows before the norm.
+
+    Returns
+    -------
+    (ux, uy, norm, key) : tuple of float
+        The unit direction, the norm (``inf`` when it exceeds the largest double) and
+        ``log(norm / unit)``, finite: it orders two requests of the same ``unit``
+        whose norms are both ``inf``.
+    """
+    m = max(abs(x), abs(y))  # > 0: a zero request does not overflow
+    px = x / m
+    py = y / m
+    if rotate:
+        px, py = c * px - s * py, s * px + c * py
+    n = math.sqrt(px * px + py * py)  # ~1 .. sqrt(2): no overflow, no underflow
+    return px / n, py / n, (m * unit) * n, math.log(m) + math.log(n)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def decode_acceleration(x, y, vx, vy, c, s, rotate, normalized, rho):
+    """Compiled: one bird's acceleration from the controller's action ``(x, y)``.
+
+    ``rotate``: the action is in the heading frame ``(c, s)`` (rotated back by
+    ``Q^T``); ``normalized``: it is in units of the bound ``rho * ||v||`` (the
+    ``"normalized"`` action mode). The result is scaled back onto the control bound
+    :func:`~vformation_env.dynamics.onto_bound`, a finite request of any size
+    included. Returns ``(ax, ay)``.
+    """
+    bound = rho * math.sqrt(vx * vx + vy * vy)
+    ax = x
+    ay = y
+    if rotate:
+        ax, ay = c * ax - s * ay, s * ax + c * ay
+    if normalized:
+        ax = ax * bound
+        ay = ay * bound
+    na = math.sqrt(ax * ax + ay * ay)
+    if na <= bound:
+        return ax, ay
+    if na < math.inf:
+        return onto_bound(ax, ay, na, bound)
+    # a huge request (the norm overflowed): onto the bound all the same
+    ux, uy, na, _ = _huge_request(x, y, c, s, rotate, bound if normalized else 1.0)
+    na = min(na, bound)
+    return ux * na, uy * na
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def decode_displacement(x, y, c, s, rotate, normalized, bound_m):
+    """Compiled: one bird's displacement request from the attacker's action ``(x, y)``.
+
+    ``rotate`` and ``normalized`` as in :func:`decode_acceleration` (the unit is
+    ``M``). Returns ``(dx, dy, norm, key)``: the request and its norm; for a request
+    whose norm overflows, ``(dx, dy)`` is its direction times the norm, or the unit
+    direction when the norm is ``inf``, and ``key`` orders such requests (``0``
+    otherwise). The budget (:mod:`vformation_env.attack_budget`) applies next.
+    """
+    dx = x
+    dy = y
+    if rotate:
+        dx, dy = c * dx - s * dy, s * dx + c * dy
+    if normalized:
+        dx = dx * bound_m
+        dy = dy * bound_m
+    nd = math.sqrt(dx * dx + dy * dy)
+    if nd < math.inf:
+        return dx, dy, nd, 0.0
+    dx, dy, nd, key = _huge_request(x, y, c, s, rotate, bound_m if normalized else 1.0)
+    if nd < math.inf:
+        dx = dx * nd
+        dy = dy * nd
+    return dx, dy, nd, key
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_accelerations(u, vel, alive, c, s, rho, out):
+    """Compiled: :func:`decode_acceleration` of a normalized action ``u`` ``(B, 2)`` in
+    the heading frame ``(c, s)``, for every bird (zero for removed birds), into ``out``."""
+    for i in range(u.shape[0]):
+        if alive[i]:
+            ax, ay = decode_acceleration(
+                u[i, 0], u[i, 1], vel[i, 0], vel[i, 1], c, s, True, True, rho
+            )
+        else:
+            ax, ay = 0.0, 0.0
+        out[i, 0] = ax
+        out[i, 1] = ay
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_displacements(u, c, s, bound_m, out):
+    """Compiled: the requests ``M Q^T u_i`` of a normalized action ``u`` ``(B, 2)``
+    into ``out`` (the budget's projection is the game's)."""
+    for i in range(u.shape[0]):
+        dx, dy, nd, _ = decode_displacement(u[i, 0], u[i, 1], c, s, True, True, bound_m)
+        if not nd < math.inf:
+            dx = dx * bound_m
+            dy = dy * bound_m
+        out[i, 0] = dx
+        out[i, 1] = dy
 
 
 @numba.njit(cache=True, nogil=True)

@@ -1,7 +1,7 @@
 """A Gymnasium vector environment of the controller's side: ``K`` flocks in one call.
 
 :class:`FlockVectorEnv` advances ``K`` independent games with one compiled call (the
-step of :class:`~vformation_env.env_core.FlockBatch`, on all of numba's threads), so
+step of :class:`~vformation_env.engine.FlockBatch`, on all of numba's threads), so
 that ``gymnasium.make_vec("vformation/Reach-v0", num_envs=1024)`` costs about a
 microsecond per flock and step. Spaces, rewards, the episode end and ``info`` are
 those of :class:`~vformation_env.gym_envs.ControllerEnv` with the same options.
@@ -12,7 +12,7 @@ the vector environment plays only games whose attacker it can batch itself:
 * ``"reach"``: no attacker;
 * ``"remove_birds"``: named birds (``removed=(2,)``, the default), or with
   ``removed=None`` ``R`` birds drawn uniformly at random in each flock at ``t = 0``;
-* ``"random_displacement"``: the RDG attacker (``SPEC.md`` section 6), batched: at
+* ``"random_displacement"``: the RDG attacker (``docs/model.md``, "The games"), batched: at
   each step of the attack window ``R`` birds drawn at random in each flock, each
   displaced by a magnitude ``~U[0, M]`` at an angle ``~U[0, 2 pi]``.
 
@@ -48,7 +48,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from vformation_env.env_core import OUTCOMES, FlockBatch, as_action, build_game, draw_start_states
+from vformation_env.engine import OUTCOMES, FlockBatch, as_action, build_game, draw_start_states
+from vformation_env.engine.layout import CONVERGENCE, CV, UB, VM
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import FlockFrames, check_render_mode
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
@@ -148,7 +149,7 @@ class FlockVectorEnv(VectorEnv):
         self._acc_shape = (self.num_envs, n_birds, 2)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._all = np.ones(self.num_envs, dtype=bool)
-        self._random_removal = spec.removes_birds and getattr(spec, "removed", None) is None
+        self._random_removal = spec.removal_by_attacker
         self._displaces = spec.attack_window > 0 and spec.displaced_per_step > 0
         self._attack_window = spec.attack_window
         self._started = False
@@ -163,14 +164,14 @@ class FlockVectorEnv(VectorEnv):
         self._frames.reset(idx)
         if self._random_removal:
             keys = self.np_random.random((idx.size, self.n_birds))
-            birds = np.argsort(keys, axis=1)[:, : spec.n_remove]  # type: ignore[attr-defined]
+            birds = np.argsort(keys, axis=1)[:, : spec.removal_count]
             b.remove_many(idx, birds)
 
     def _displacements(self, active: np.ndarray) -> np.ndarray | None:
         """The batched RDG attacker's move for the flocks in their attack window."""
         b = self._batch
         spec = self.game_spec
-        idx = np.flatnonzero(active & (b.clock[:, 0] < spec.attack_window))
+        idx = np.flatnonzero(active & (b.t < spec.attack_window))
         if idx.size == 0:
             return None
         n_disp = min(spec.displaced_per_step, self.n_birds)
@@ -243,7 +244,7 @@ class FlockVectorEnv(VectorEnv):
 
     def _phases(self) -> np.ndarray:
         b = self._batch
-        phases = np.where(b.clock[:, 0] < self._attack_window, PHASE_ATTACK, PHASE_FREE)
+        phases = np.where(b.t < self._attack_window, PHASE_ATTACK, PHASE_FREE)
         phases[b.pending] = PHASE_REMOVE
         return phases
 
@@ -255,23 +256,23 @@ class FlockVectorEnv(VectorEnv):
             "pos": b.pos.copy(),
             "vel": b.vel.copy(),
             "alive": b.alive.astype(np.int8),
-            "step": b.clock[:, 0].copy(),
+            "step": b.t.copy(),
             "phase": phases,
         }
 
     def _infos(self, phases: np.ndarray) -> dict[str, Any]:
         b = self._batch
         info: dict[str, Any] = {
-            "t": b.clock[:, 0].copy(),
-            "J": b.fit[:, 0].copy(),
-            "vm": b.fit[:, 1].copy(),
-            "cv": b.fit[:, 2].copy(),
-            "ub": b.fit[:, 3].copy(),
+            "t": b.t.copy(),
+            "J": b.J.copy(),
+            "vm": b.floats[:, VM].copy(),
+            "cv": b.floats[:, CV].copy(),
+            "ub": b.floats[:, UB].copy(),
             "collisions": b.hits.copy(),
-            "total_collisions": b.clock[:, 3].copy(),
-            "convergence_step": b.clock[:, 2].copy(),
+            "total_collisions": b.total_collisions.copy(),
+            "convergence_step": b.ints[:, CONVERGENCE].copy(),
             "phase": phases.copy(),
-            "outcome": _OUTCOMES[b.clock[:, 1]],
+            "outcome": _OUTCOMES[b.outcome_code],
         }
         mask = np.ones(self.num_envs, dtype=bool)
         for key in list(info):

@@ -12,14 +12,22 @@ same table on a laptop and on a Ray cluster.
 :func:`run_smc` commits every finished game to a :class:`~vformation.smc.store.Store`
 (in the calling process, one transaction per game) and skips the games a previous run of
 the same configuration already stored. Ctrl-C stops submitting, cancels what is pending,
-keeps what is committed and re-raises :class:`KeyboardInterrupt`.
+keeps what is committed and re-raises :class:`KeyboardInterrupt`; inside
+:func:`~vformation.smc.signals.sigterm_as_interrupt` (as the ``vformation`` command
+runs), SIGTERM does the same, raising :class:`~vformation.smc.signals.Terminated`. Where
+the games are played — in this process, a process pool or on Ray — is
+:mod:`vformation.smc.executors`: a worker process that dies (killed, out of memory) is
+replaced and the games it had in flight are played again; a death after
+:data:`~vformation.smc.executors.MAX_POOL_RESTARTS` restarts in a row without a finished
+game stops the run with :class:`~vformation.smc.executors.WorkersLost`, what is
+committed kept.
 
 Examples
 --------
 A game is written at module level so that worker processes can import it::
 
     import numpy as np
-    from vformation.smc import RunRecord, Store, game_seed_sequence, run_smc
+    from vformation.smc import RunOptions, RunRecord, Store, game_seed_sequence, run_smc
 
     def coin(config, game_index, master_seed):
         rng = np.random.default_rng(game_seed_sequence(master_seed, game_index))
@@ -30,7 +38,7 @@ A game is written at module level so that worker processes can import it::
     if __name__ == "__main__":
         with Store("coin.sqlite") as store:
             summary = run_smc(coin, {"p": 0.9}, n_runs=2000, master_seed=7, store=store,
-                              workers=None)
+                              options=RunOptions(workers=None))
         print(summary.to_dict())
 """
 
@@ -38,30 +46,25 @@ from __future__ import annotations
 
 import contextlib
 import math
-import multiprocessing
 import os
-import pickle
-import signal
-import sys
-import threading
-import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import closing
 from dataclasses import asdict, dataclass
 from numbers import Integral
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .stats import SPRT, _check_open_unit, clopper_pearson, hoeffding_half_width
-from .store import RunRecord, Store, StoreError, config_id
+from .executors import PlayFn, WorkersLost, play_games, prepare_workers
+from .locations import open_store
+from .options import RunOptions
+from .progress import Progress
+from .records import RunRecord, config_id
+from .stats import _check_open_unit, clopper_pearson, hoeffding_half_width
+from .store import Store
 
-__all__ = ["Summary", "game_seed_sequence", "run_smc", "summarize"]
-
-PlayFn = Callable[[dict, int, int], RunRecord]
-
-_EXECUTORS = ("local", "ray")
+__all__ = ["Summary", "game_seed_sequence", "opened", "run_smc", "summarize"]
 
 
 # ------------------------------------------------------------------------------ seeding
@@ -219,287 +222,21 @@ def summarize(
     )
 
 
-# ----------------------------------------------------------------------------- progress
-def _format_seconds(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "?"
-    seconds = int(round(seconds))
-    hours, rest = divmod(seconds, 3600)
-    minutes, secs = divmod(rest, 60)
-    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:02d}:{secs:02d}"
-
-
-class _Progress:
-    """A progress bar on stderr: tqdm if installed, else a plain one-line counter."""
-
-    def __init__(
-        self, total: int, initial: int, desc: str, enabled: bool, use_tqdm: bool | None = None
-    ):
-        self.total, self.n, self.desc, self.enabled = total, initial, desc, enabled
-        self._initial = initial
-        self._start = self._last = time.monotonic()
-        self._bar = None
-        if not enabled:
-            return
-        if use_tqdm is not False:
-            try:
-                from tqdm.auto import tqdm
-            except ImportError:
-                if use_tqdm:
-                    raise
-            else:
-                self._bar = tqdm(
-                    total=total, initial=initial, desc=desc, unit=" runs", file=sys.stderr
-                )
-                return
-        self._draw()
-
-    def update(self, k: int = 1) -> None:
-        self.n += k
-        if not self.enabled:
-            return
-        if self._bar is not None:
-            self._bar.update(k)
-            return
-        now = time.monotonic()
-        if now - self._last >= 0.5 or self.n >= self.total:
-            self._last = now
-            self._draw()
-
-    def _draw(self) -> None:
-        elapsed = time.monotonic() - self._start
-        done = self.n - self._initial
-        rate = done / elapsed if elapsed > 0 and done else 0.0
-        eta = (self.total - self.n) / rate if rate > 0 else math.inf
-        pct = 100.0 * self.n / self.total if self.total else 100.0
-        sys.stderr.write(
-            f"\r{self.desc}: {self.n}/{self.total} ({pct:5.1f}%) "
-            f"{rate:.2f} runs/s, elapsed {_format_seconds(elapsed)}, ETA {_format_seconds(eta)}"
-        )
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if not self.enabled:
-            return
-        if self._bar is not None:
-            self._bar.close()
-        else:
-            self._draw()
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-        self.enabled = False
-
-
-# ---------------------------------------------------------------------------- executors
-def _checked(record: Any, game_index: int, master_seed: int) -> RunRecord:
-    if not isinstance(record, RunRecord):
-        raise TypeError(f"play must return a RunRecord, got {type(record).__name__}")
-    if record.game_index != game_index or record.master_seed != master_seed:
-        raise ValueError(
-            f"play(config, {game_index}, {master_seed}) returned a record of game "
-            f"{record.game_index} with master_seed {record.master_seed}"
-        )
-    return record
-
-
-def _note(exc: BaseException, game_index: int) -> None:
-    exc.add_note(f"(raised by play in game_index={game_index})")
-
-
-def _run_inline(
-    play: PlayFn, config: dict, indices: list[int], master_seed: int
-) -> Iterator[tuple[int, RunRecord]]:
-    for i in indices:
-        try:
-            record = play(config, i, master_seed)
-        except Exception as exc:
-            _note(exc, i)
-            raise
-        yield i, _checked(record, i, master_seed)
-
-
-def _exit_when_orphaned(parent_pid: int) -> None:
-    while True:
-        time.sleep(1.0)
-        if os.getppid() != parent_pid:
-            os._exit(1)
-
-
-def _worker_init(parent_pid: int) -> None:
-    """Worker initializer: leave Ctrl-C to the parent, and exit if the parent dies.
-
-    The parent stops its workers after Ctrl-C; if it is killed outright (SIGKILL), the
-    workers would otherwise play on as orphans.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
-
-
 @contextlib.contextmanager
-def _sigint_deferred() -> Iterator[None]:
-    """Hold back Ctrl-C where it must not interrupt; raise it on leaving.
+def opened(store: Store | str | os.PathLike[str] | None) -> Iterator[Store]:
+    """``store`` as an open :class:`~vformation.smc.store.Store`, for a ``with`` block.
 
-    ``ProcessPoolExecutor.submit`` holds the pool's shutdown lock (and may spawn a
-    worker) while it runs; a KeyboardInterrupt raised inside it would leave the lock
-    held, and the ``shutdown`` of the abort path would then wait for it forever. While
-    inside, SIGINT only sets a flag (Python runs signal handlers in the main thread,
-    whichever thread the signal reached); on leaving, the old handler is back and a
-    held-back Ctrl-C is raised as KeyboardInterrupt. Outside the main thread (where no
-    handler can be set) this does nothing.
+    An open ``Store`` is used as it is and left open; a path is opened with
+    :func:`~vformation.smc.store.open_store` (its missing parent folders created first)
+    and ``None`` is the user store over the committed one; either is closed at the end.
     """
-    if threading.current_thread() is not threading.main_thread():
-        yield
+    if isinstance(store, Store):
+        yield store
         return
-    caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if caught:
-        if callable(previous):
-            previous(signal.SIGINT, None)
-        elif previous != signal.SIG_IGN:
-            raise KeyboardInterrupt
-
-
-def _abort_pool(pool: ProcessPoolExecutor, pending: dict) -> None:
-    for future in pending:
-        future.cancel()
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
-        pool.terminate_workers()
-        return
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    for process in processes:
-        process.join(timeout=5)
-        if process.is_alive():  # ignored SIGTERM: do not let it hold the exit up
-            process.kill()
-            process.join(timeout=5)
-
-
-def _run_pool(
-    play: PlayFn, config: dict, indices: list[int], master_seed: int, workers: int
-) -> Iterator[tuple[int, RunRecord]]:
-    # spawn (not forkserver) passes this process's sys.path to the workers, so ``play``
-    # imports there exactly as it does here; fork is unsafe with threads (Numba, BLAS).
-    context = multiprocessing.get_context("spawn")
-    workers = min(workers, len(indices))
-    window = 2 * workers
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=context,
-        initializer=_worker_init,
-        initargs=(os.getpid(),),
-    )
-    pending: dict = {}
-    todo = iter(indices)
-    finished = False
-    try:
-        while True:
-            while len(pending) < window:
-                i = next(todo, None)
-                if i is None:
-                    break
-                with _sigint_deferred():
-                    future = pool.submit(play, config, i, master_seed)
-                pending[future] = i
-            if not pending:
-                break
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in sorted(done, key=pending.__getitem__):
-                i = pending.pop(future)
-                try:
-                    record = future.result()
-                except Exception as exc:
-                    _note(exc, i)
-                    raise
-                yield i, _checked(record, i, master_seed)
-        finished = True
-    finally:
-        if finished:
-            pool.shutdown(wait=True)
-        else:
-            _abort_pool(pool, pending)
-
-
-def _import_ray():
-    try:
-        import ray
-    except ImportError as exc:
-        raise ImportError(
-            "executor='ray' needs Ray, which is not installed: pip install 'vformation[ray]' "
-            "(or pip install ray)"
-        ) from exc
-    return ray
-
-
-def _ray_play(play: PlayFn, config: dict, game_index: int, master_seed: int) -> RunRecord:
-    return play(config, game_index, master_seed)
-
-
-def _run_ray(
-    play: PlayFn,
-    config: dict,
-    indices: list[int],
-    master_seed: int,
-    workers: int | None,
-    ray_address: str | None,
-) -> Iterator[tuple[int, RunRecord]]:
-    ray = _import_ray()
-    if not ray.is_initialized():
-        ray.init(address=ray_address, ignore_reinit_error=True)
-    if workers is None:
-        workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
-    remote = ray.remote(num_cpus=1)(_ray_play)
-    play_ref, config_ref = ray.put(play), ray.put(config)
-    window = 2 * workers
-    pending: dict = {}
-    todo = iter(indices)
-    finished = False
-    try:
-        while True:
-            while len(pending) < window:
-                i = next(todo, None)
-                if i is None:
-                    break
-                pending[remote.remote(play_ref, config_ref, i, master_seed)] = i
-            if not pending:
-                break
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                i = pending.pop(ref)
-                try:
-                    record = ray.get(ref)
-                except Exception as exc:
-                    _note(exc, i)
-                    if "ModuleNotFoundError" in str(exc):
-                        exc.add_note(
-                            "play and its module must be importable on the Ray workers: "
-                            "install the package there, or ray.init(runtime_env="
-                            "{'py_modules': [...]}) / {'env_vars': {'PYTHONPATH': ...}}"
-                        )
-                    raise
-                yield i, _checked(record, i, master_seed)
-        finished = True
-    finally:
-        if not finished:
-            for ref in pending:
-                try:
-                    ray.cancel(ref, force=True)
-                except Exception:  # noqa: BLE001 - best effort; the task may have ended
-                    pass
-
-
-# ------------------------------------------------------------------------------- run_smc
-def _default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - macOS, Windows
-        return os.cpu_count() or 1
+    if store is not None:
+        Path(store).parent.mkdir(parents=True, exist_ok=True)
+    with open_store(store) as db:
+        yield db
 
 
 def run_smc(
@@ -507,57 +244,39 @@ def run_smc(
     config: dict[str, Any],
     n_runs: int,
     master_seed: int,
-    store: Store | str | os.PathLike[str],
+    store: Store | str | os.PathLike[str] | None,
     *,
     label: str | None = None,
-    workers: int | None = 1,
-    executor: str = "local",
-    ray_address: str | None = None,
-    progress: bool = True,
-    sequential: SPRT | None = None,
-    delta: float = 0.01,
-    alpha: float = 0.05,
+    options: RunOptions | None = None,
 ) -> Summary:
     """Play ``n_runs`` i.i.d. games of ``config``, committing each, and summarise them.
 
     Games already in ``store`` for this configuration are not played again, so calling
     this again after an interruption completes the sample; the summary covers game indices
     ``0 .. n_runs - 1`` (or the sequential test's prefix) and does not depend on
-    ``workers`` or ``executor``.
+    ``options.workers`` or ``options.executor``.
 
     Parameters
     ----------
     play : callable
         ``play(config, game_index, master_seed) -> RunRecord``; picklable (a module-level
-        function) unless ``workers == 1`` with the local executor.
+        function) unless ``options.workers == 1`` with the local executor.
     config : dict
         The game's JSON-serialisable configuration; passed to ``play`` unchanged.
     n_runs : int
         Sample size ``>= 1`` (the maximum, in sequential mode).
     master_seed : int
         ``>= 0``; game ``i`` draws from ``game_seed_sequence(master_seed, i)``.
-    store : Store or path
-        Where finished games are committed; a path is opened and closed here.
+    store : Store, path or None
+        Where finished games are committed; a path (or ``None``, the user store) is
+        opened and closed here (:func:`opened`).
     label : str, optional
         The configuration's label (default: its stored label, or the first 12 hex digits
         of its ``config_id``).
-    workers : int or None, default 1
-        Games in parallel: 1 plays them in this process (local executor); ``None`` uses
-        every core (local) or every CPU of the Ray cluster.
-    executor : {"local", "ray"}, default "local"
-        ``"local"``: a :class:`concurrent.futures.ProcessPoolExecutor` (start method
-        ``"spawn"``) when ``workers > 1``. ``"ray"``: one Ray task per game, at most
-        ``2 * workers`` in flight; ``play``'s module must be importable on the Ray workers.
-    ray_address : str, optional
-        Passed to ``ray.init(address=...)`` if Ray is not initialised yet (``None``: start
-        or find a local cluster; Ray is left running afterwards).
-    progress : bool, default True
-        Show a progress bar (with ETA and runs/s) on stderr.
-    sequential : SPRT, optional
-        Stop once this test (a fresh copy of it; the argument is not changed) decides on
-        the outcomes of games ``0, 1, 2, ...`` taken in index order.
-    delta, alpha : float
-        Confidence parameters of the summary (see :func:`summarize`).
+    options : RunOptions, optional
+        How the games are played (``workers``, ``executor``, ``ray_address``,
+        ``progress``, ``sequential``) and summarised (``delta``, ``alpha``); default
+        ``RunOptions()``: one game after another in this process, with a progress bar.
 
     Returns
     -------
@@ -568,10 +287,17 @@ def run_smc(
     StoreError
         If ``store`` holds runs of this configuration with another master seed, or results
         that differ from what ``play`` returns now.
+        Also if the store is read-only and games are still to play (before any is
+        played), or a write fails (full disk, a lock held longer than the store's
+        timeout): the games committed before are kept.
     ImportError
-        If ``executor="ray"`` and Ray is not installed.
+        If ``options.executor == "ray"`` and Ray is not installed.
+    WorkersLost
+        If worker processes died :data:`MAX_POOL_RESTARTS` + 1 times in a row (a dead
+        worker is otherwise replaced and its games in flight played again).
     KeyboardInterrupt
-        On Ctrl-C, after the finished games are committed and the workers stopped.
+        On Ctrl-C (or, inside :func:`sigterm_as_interrupt`, SIGTERM: :class:`Terminated`),
+        after the finished games are committed and the workers stopped.
     """
     if not callable(play):
         raise TypeError(f"play must be callable, got {type(play).__name__}")
@@ -581,112 +307,69 @@ def run_smc(
         if isinstance(value, bool) or not isinstance(value, Integral) or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     n_runs, master_seed = int(n_runs), int(master_seed)
-    if executor not in _EXECUTORS:
-        raise ValueError(f"executor must be one of {_EXECUTORS}, got {executor!r}")
-    if workers is not None and (
-        isinstance(workers, bool) or not isinstance(workers, Integral) or workers < 1
-    ):
-        raise ValueError(f"workers must be None or an integer >= 1, got {workers!r}")
-    if sequential is not None and not isinstance(sequential, SPRT):
-        raise ValueError(f"sequential must be an SPRT or None, got {type(sequential).__name__}")
     if label is not None and not isinstance(label, str):
         raise ValueError(f"label must be a str or None, got {type(label).__name__}")
-    delta = _check_open_unit("delta", delta)
-    alpha = _check_open_unit("alpha", alpha)
-    if executor == "local" and workers is None:
-        workers = _default_workers()
-    if executor == "ray":
-        _import_ray()
-    if executor == "ray" or workers != 1:
-        try:
-            pickle.dumps(play)
-        except Exception as exc:
-            raise TypeError(
-                f"play must be picklable (a function defined at module level of an importable "
-                f"module) to run in worker processes, or use workers=1: {exc}"
-            ) from None
+    if options is None:
+        options = RunOptions()
+    if not isinstance(options, RunOptions):
+        raise TypeError(f"options must be a RunOptions or None, got {type(options).__name__}")
+    executor, workers, sequential = options.executor, options.workers, options.sequential
+    workers = prepare_workers(play, executor, workers)
 
-    if isinstance(store, Store):
-        return _run(
-            play, config, n_runs, master_seed, store, label, workers, executor,
-            ray_address, progress, sequential, delta, alpha,
-        )  # fmt: skip
-    with Store(store) as opened:
-        return _run(
-            play, config, n_runs, master_seed, opened, label, workers, executor,
-            ray_address, progress, sequential, delta, alpha,
-        )  # fmt: skip
+    with opened(store) as db:
+        cid = config_id(config)
+        if label is None:
+            label = db.configs().get(cid, cid[:12])
+        cid = db.register_config(config, label)
+        # The store's own runs fix the seed; its read-only sources only add games of this one.
+        db.require_master_seed(cid, master_seed, label)
+        results = {r.game_index: r for r in db.runs(cid, master_seed) if r.game_index < n_runs}
 
+        test = sequential.fresh() if sequential is not None else None
+        next_index = 0
 
-def _run(
-    play: PlayFn,
-    config: dict,
-    n_runs: int,
-    master_seed: int,
-    store: Store,
-    label: str | None,
-    workers: int | None,
-    executor: str,
-    ray_address: str | None,
-    progress: bool,
-    sequential: SPRT | None,
-    delta: float,
-    alpha: float,
-) -> Summary:
-    cid = config_id(config)
-    if label is None:
-        label = store.configs().get(cid, cid[:12])
-    cid = store.register_config(config, label)
-    stored_seed = store.master_seed(cid)
-    if stored_seed is not None and stored_seed != master_seed:
-        raise StoreError(
-            f"store {store.path!r} holds runs of {label!r} with master_seed {stored_seed}, "
-            f"not {master_seed}: resume with master_seed={stored_seed}, or pass another path "
-            "(e.g. another --db)"
+        def feed() -> None:
+            nonlocal next_index
+            while test.decision is None and next_index in results:
+                test.update(results[next_index].won)
+                next_index += 1
+
+        if test is not None:
+            feed()
+        decided = test is not None and test.decision is not None
+        todo = [] if decided else [i for i in range(n_runs) if i not in results]
+
+        if todo:
+            db.require_writable(f"store the {len(todo)} games of {label!r} still to play")
+            bar = Progress(n_runs, n_runs - len(todo), label, options.progress)
+            games = play_games(
+                play, config, todo, master_seed, workers=workers, executor=executor,
+                ray_address=options.ray_address,
+            )  # fmt: skip
+            try:
+                with closing(games):
+                    for i, record in games:
+                        db.add_run(cid, record)
+                        results[i] = record
+                        bar.update()
+                        if test is not None:
+                            feed()
+                            if test.decision is not None:
+                                break
+            except WorkersLost as exc:
+                raise WorkersLost(
+                    f"{exc}; the {len(results)} finished games of {label!r} are kept in "
+                    f"{db.path}: run the same command to resume"
+                ) from None
+            finally:
+                bar.close()
+
+        used = test.n if test is not None and test.decision is not None else n_runs
+        return summarize(
+            (results[i] for i in range(used)),
+            options.delta,
+            options.alpha,
+            label,
+            config_id=cid,
+            sprt_decision=None if test is None else test.decision,
         )
-    results = {r.game_index: r for r in store.runs(cid) if r.game_index < n_runs}
-
-    test = sequential.fresh() if sequential is not None else None
-    next_index = 0
-
-    def feed() -> None:
-        nonlocal next_index
-        while test.decision is None and next_index in results:
-            test.update(results[next_index].won)
-            next_index += 1
-
-    if test is not None:
-        feed()
-    decided = test is not None and test.decision is not None
-    todo = [] if decided else [i for i in range(n_runs) if i not in results]
-
-    if todo:
-        bar = _Progress(n_runs, n_runs - len(todo), label, progress)
-        if executor == "ray":
-            games = _run_ray(play, config, todo, master_seed, workers, ray_address)
-        elif workers == 1:
-            games = _run_inline(play, config, todo, master_seed)
-        else:
-            games = _run_pool(play, config, todo, master_seed, workers)
-        try:
-            with closing(games):
-                for i, record in games:
-                    store.add_run(cid, record)
-                    results[i] = record
-                    bar.update()
-                    if test is not None:
-                        feed()
-                        if test.decision is not None:
-                            break
-        finally:
-            bar.close()
-
-    used = test.n if test is not None and test.decision is not None else n_runs
-    return summarize(
-        (results[i] for i in range(used)),
-        delta,
-        alpha,
-        label,
-        config_id=cid,
-        sprt_decision=None if test is None else test.decision,
-    )

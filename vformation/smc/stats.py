@@ -27,6 +27,7 @@ __all__ = [
     "additive_sample_size",
     "clopper_pearson",
     "hoeffding_half_width",
+    "indifference_region",
     "okamoto_sample_size",
     "rate_percent",
     "sprt_decide",
@@ -367,11 +368,64 @@ def wilson_interval(k: int, n: int, alpha: float = 0.05) -> tuple[float, float]:
 
 
 # ------------------------------------------------------------------------------ SPRT
+def indifference_region(theta: float, indiff: float) -> tuple[float, float]:
+    """The hypotheses ``(p0, p1)`` of the SPRT of ``p >= theta`` with half-width ``indiff``.
+
+    ``p0 = min(theta + indiff, (1 + theta) / 2)`` and ``p1 = max(theta - indiff, theta / 2)``:
+    each side of ``(theta - indiff, theta + indiff)`` is clamped to half the distance from
+    ``theta`` to the nearer end of ``(0, 1)``, so both hypotheses are proper probabilities.
+
+    Parameters
+    ----------
+    theta : float
+        Probability threshold, in ``(0, 1)``.
+    indiff : float
+        Indifference half-width, in ``(0, 1)``.
+
+    Returns
+    -------
+    (float, float)
+        ``p0`` and ``p1`` with ``0 < p1 < theta < p0 < 1``.
+
+    Raises
+    ------
+    ValueError
+        If ``theta`` or ``indiff`` is outside ``(0, 1)``, or ``theta`` is so close to 0
+        or 1 that no double lies between it and the end.
+
+    Examples
+    --------
+    >>> [round(p, 12) for p in indifference_region(0.5, 0.1)]
+    [0.6, 0.4]
+    >>> indifference_region(0.99, 0.05)
+    (0.995, 0.94)
+    """
+    theta = _check_open_unit("theta", theta)
+    indiff = _check_open_unit("indiff", indiff)
+    p0 = min(theta + indiff, 0.5 * (1.0 + theta))
+    p1 = max(theta - indiff, 0.5 * theta)
+    if not 0.0 < p1 < theta < p0 < 1.0:  # only within a few ulps of 0 or 1
+        raise ValueError(
+            f"theta must be in (0, 1) and not within rounding error of 0 or 1, got {theta!r}"
+        )
+    return p0, p1
+
+
 class SPRT:
     """Wald's sequential probability ratio test of ``H0: p >= theta`` vs ``H1: p < theta``.
 
-    The indifference region ``(theta - indiff, theta + indiff)`` is where either answer is
-    acceptable: the test compares ``p0 = theta + indiff`` against ``p1 = theta - indiff``.
+    The indifference region ``(p1, p0)`` around ``theta`` is where either answer is
+    acceptable: the test compares ``p0 = theta + indiff`` against ``p1 = theta - indiff``,
+    each side clamped to half the distance from ``theta`` to the nearer end of ``(0, 1)``:
+
+    ``p0 = min(theta + indiff, (1 + theta) / 2)``, ``p1 = max(theta - indiff, theta / 2)``
+
+    so that ``0 < p1 < theta < p0 < 1`` for every ``theta`` in ``(0, 1)`` and every
+    ``indiff`` in ``(0, 1)``. For ``theta = 0.95, indiff = 0.05`` the region is
+    ``(0.9, 0.975)``, not ``(0.9, 1.0)``: a hypothesis ``p0 = 1`` would make a single
+    failure infinitely strong evidence for ``H1``. The clamp narrows the region only on
+    a side that would otherwise reach 0 or 1; with ``theta`` at least ``2 indiff`` from
+    both ends it is the symmetric ``(theta - indiff, theta + indiff)``.
     After ``n`` runs with ``k`` successes the log-likelihood ratio is
 
     ``LLR = k ln(p1 / p0) + (n - k) ln((1 - p1) / (1 - p0))``
@@ -384,8 +438,7 @@ class SPRT:
     theta : float
         Probability threshold, in ``(0, 1)``.
     indiff : float
-        Indifference half-width, ``> 0`` with ``0 < theta - indiff`` and
-        ``theta + indiff < 1``.
+        Indifference half-width, in ``(0, 1)``; clamped on each side as above.
     alpha : float, default 0.05
         Bound on the probability of accepting ``H1`` when ``p >= p0`` (type I error), in
         ``(0, 1)``.
@@ -395,6 +448,8 @@ class SPRT:
 
     Attributes
     ----------
+    p0, p1 : float
+        The upper and lower end of the indifference region, ``0 < p1 < theta < p0 < 1``.
     n, k : int
         Runs and successes seen so far.
     llr : float
@@ -410,28 +465,23 @@ class SPRT:
     ...         break
     >>> test.decision, test.n
     ('accept_h0', 8)
+
+    Near the ends of ``(0, 1)`` the region is clamped:
+
+    >>> SPRT(theta=0.95, indiff=0.05).p0, round(SPRT(theta=0.95, indiff=0.05).p1, 12)
+    (0.975, 0.9)
     """
 
     def __init__(self, theta: float, indiff: float, alpha: float = 0.05, beta: float = 0.05):
         self.theta = _check_open_unit("theta", theta)
-        if isinstance(indiff, bool) or not isinstance(indiff, Real):
-            raise TypeError(f"indiff must be a real number > 0, got {indiff!r}")
-        indiff = float(indiff)
-        upper = min(self.theta, 1.0 - self.theta)
-        if not 0.0 < indiff < upper:
-            raise ValueError(
-                f"indiff must be in (0, min(theta, 1 - theta)) = (0, {upper!r}) so that "
-                f"0 < theta - indiff and theta + indiff < 1, got {indiff!r}"
-            )
-        self.indiff = indiff
+        self.indiff = _check_open_unit("indiff", indiff)
         self.alpha = _check_open_unit("alpha", alpha)
         self.beta = _check_open_unit("beta", beta)
         if self.alpha + self.beta >= 1.0:
             raise ValueError(
                 f"alpha + beta must be < 1, got alpha={self.alpha!r}, beta={self.beta!r}"
             )
-        self.p0 = self.theta + indiff
-        self.p1 = self.theta - indiff
+        self.p0, self.p1 = indifference_region(self.theta, self.indiff)
         self._step_success = math.log(self.p1 / self.p0)
         self._step_failure = math.log((1.0 - self.p1) / (1.0 - self.p0))
         self.upper = math.log((1.0 - self.beta) / self.alpha)

@@ -1,46 +1,15 @@
-"""An SQLite store of finished games, one committed row per game, for resumable SMC runs.
+"""The SQLite store of finished games, one committed row per game, for resumable SMC runs.
 
 Every finished game is written in its own transaction as soon as its result is known, so
 a run killed at any moment keeps every game it finished, and the next run of the same
-configuration skips them (see :func:`vformation.smc.runner.run_smc`). The file uses
-SQLite's WAL journal; nothing but the standard library's :mod:`sqlite3` is needed to read
-it.
+configuration skips them (see :func:`vformation.smc.runner.run_smc`). Nothing but the
+standard library's :mod:`sqlite3` is needed to read the file; its schema, and how a file
+is created and checked, are in :mod:`vformation.smc.schema`.
 
-Schema (version 1)
-------------------
-``meta`` — one row per key::
-
-    key    TEXT PRIMARY KEY   -- 'schema_version' ('1'), 'created_at' (ISO 8601, UTC),
-    value  TEXT NOT NULL      -- 'package_version' (vformation's version at creation)
-
-``configs`` — one row per game configuration::
-
-    config_id    TEXT PRIMARY KEY  -- sha256 hex digest of config_json
-    config_json  TEXT NOT NULL     -- canonical JSON: sorted keys, no spaces, UTF-8
-    label        TEXT NOT NULL     -- a human-readable name, e.g. 'RBG bird 4'
-
-``runs`` — one row per finished game::
-
-    config_id    TEXT NOT NULL REFERENCES configs(config_id)
-    game_index   INTEGER NOT NULL  -- 0, 1, 2, ...: the game's place in the i.i.d. sample
-    master_seed  INTEGER NOT NULL  -- the game's randomness is
-                                   -- numpy.random.SeedSequence([master_seed, game_index])
-    won          INTEGER NOT NULL  -- 1 if the controller won, else 0
-    duration     REAL              -- convergence steps; NULL when lost
-    mean_horizon REAL              -- mean planning horizon the controller used; NULL if none
-    steps        INTEGER NOT NULL  -- steps played
-    collisions   INTEGER NOT NULL  -- collisions counted
-    final_J      REAL              -- fitness J at the end (NULL stands for NaN)
-    wall_time    REAL NOT NULL     -- seconds the game took
-    extra_json   TEXT NOT NULL     -- game-specific JSON object, '{}' if none
-    finished_at  TEXT NOT NULL     -- ISO 8601 UTC time of the commit
-    PRIMARY KEY (config_id, game_index)
-
-For example, the success rate of every configuration::
-
-    SELECT label, COUNT(*) AS runs, AVG(won) AS success_rate,
-           AVG(CASE WHEN won THEN duration END) AS mean_duration
-    FROM runs JOIN configs USING (config_id) GROUP BY config_id;
+A file is checked before anything is written to it and left unchanged when refused; a
+store that cannot be written is opened read-only; failures of SQLite (a full disk, a
+lock held too long, a changed schema) raise one-line :class:`StoreError` messages.
+:func:`vformation.smc.locations.open_store` gives the store a command uses by default.
 
 Examples
 --------
@@ -56,289 +25,145 @@ Examples
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
+import contextlib
 import json
 import math
 import os
 import sqlite3
-from dataclasses import dataclass, field
-from numbers import Integral, Real
+from collections.abc import Iterable, Iterator
+from numbers import Real
 from typing import Any
 
-import numpy as np
+from . import schema
+from .errors import StoreError, sqlite_cause
+from .records import RunRecord, canonical_json, config_id
 
-__all__ = ["SCHEMA_VERSION", "RunRecord", "Store", "StoreError", "canonical_json", "config_id"]
+__all__ = ["DEFAULT_TIMEOUT", "RunRecord", "Store", "StoreError", "config_id"]
 
-SCHEMA_VERSION = 1
+#: Seconds a store waits for a lock another process holds before giving up.
+DEFAULT_TIMEOUT = 30.0
 
-_SCHEMA = """
-CREATE TABLE meta (
-    key   TEXT PRIMARY KEY,
-    value TEXT NOT NULL
-);
-CREATE TABLE configs (
-    config_id   TEXT PRIMARY KEY,
-    config_json TEXT NOT NULL,
-    label       TEXT NOT NULL
-);
-CREATE TABLE runs (
-    config_id    TEXT NOT NULL REFERENCES configs(config_id),
-    game_index   INTEGER NOT NULL,
-    master_seed  INTEGER NOT NULL,
-    won          INTEGER NOT NULL CHECK (won IN (0, 1)),
-    duration     REAL,
-    mean_horizon REAL,
-    steps        INTEGER NOT NULL,
-    collisions   INTEGER NOT NULL,
-    final_J      REAL,
-    wall_time    REAL NOT NULL,
-    extra_json   TEXT NOT NULL,
-    finished_at  TEXT NOT NULL,
-    PRIMARY KEY (config_id, game_index)
-);
-"""
-
+#: The columns of ``runs`` that make a :class:`RunRecord`, in its fields' order.
 _RUN_COLUMNS = (
     "game_index, master_seed, won, duration, mean_horizon, steps, collisions, final_J, "
     "wall_time, extra_json"
 )
 
-
-class StoreError(ValueError):
-    """The store file cannot be used as asked: what is wrong, and how to fix it."""
-
-
-@dataclass(frozen=True)
-class RunRecord:
-    """The outcome of one game.
-
-    Parameters
-    ----------
-    game_index : int
-        The game's index in the sample, ``>= 0``.
-    master_seed : int
-        The master seed; the game's randomness is
-        ``numpy.random.SeedSequence([master_seed, game_index])``.
-    won : bool
-        Whether the controller won.
-    duration : float or None
-        Convergence duration in steps (first counted step with ``J < phi``, from the start
-        of the counted window); ``None`` when lost.
-    mean_horizon : float or None
-        Mean planning horizon the controller used.
-    steps : int
-        Steps played.
-    collisions : int
-        Collisions counted.
-    final_J : float
-        Fitness ``J`` at the end of the game.
-    wall_time : float
-        Seconds the game took. Not part of a record's identity: two records that differ
-        only in ``wall_time`` compare equal.
-    extra : dict
-        Game-specific, JSON-serialisable details.
-    """
-
-    game_index: int
-    master_seed: int
-    won: bool
-    duration: float | None
-    mean_horizon: float | None
-    steps: int
-    collisions: int
-    final_J: float
-    wall_time: float = field(default=0.0, compare=False)
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        for name in ("game_index", "master_seed", "steps", "collisions"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Integral) or value < 0:
-                raise ValueError(f"RunRecord.{name} must be an integer >= 0, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        if not isinstance(self.won, (bool, np.bool_, Integral)) or self.won not in (0, 1):
-            raise ValueError(f"RunRecord.won must be a bool, got {self.won!r}")
-        object.__setattr__(self, "won", bool(self.won))
-        for name in ("duration", "mean_horizon"):
-            value = getattr(self, name)
-            if value is not None:
-                if isinstance(value, bool) or not isinstance(value, Real) or math.isnan(value):
-                    raise ValueError(f"RunRecord.{name} must be a number or None, got {value!r}")
-                object.__setattr__(self, name, float(value))
-        for name in ("final_J", "wall_time"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Real):
-                raise ValueError(f"RunRecord.{name} must be a number, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        if not isinstance(self.extra, dict):
-            raise ValueError(f"RunRecord.extra must be a dict, got {type(self.extra).__name__}")
-        try:
-            json.dumps(self.extra, allow_nan=False)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"RunRecord.extra must be JSON-serialisable: {exc}") from None
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, RunRecord):
-            return NotImplemented
-        return _identity(self) == _identity(other)
-
-    def __hash__(self) -> int:
-        return hash(_identity(self)[:3])
-
-    def to_dict(self) -> dict[str, Any]:
-        """The record as a JSON-serialisable dict (``final_J`` NaN becomes ``None``)."""
-        return {
-            "game_index": self.game_index,
-            "master_seed": self.master_seed,
-            "won": self.won,
-            "duration": self.duration,
-            "mean_horizon": self.mean_horizon,
-            "steps": self.steps,
-            "collisions": self.collisions,
-            "final_J": None if math.isnan(self.final_J) else self.final_J,
-            "wall_time": self.wall_time,
-            "extra": self.extra,
-        }
-
-
-def _identity(record: RunRecord) -> tuple:
-    """Everything that makes two records the same game result (not ``wall_time``)."""
-    final_j = "nan" if math.isnan(record.final_J) else record.final_J
-    return (
-        record.game_index,
-        record.master_seed,
-        record.won,
-        record.duration,
-        record.mean_horizon,
-        record.steps,
-        record.collisions,
-        final_j,
-        canonical_json(record.extra),
-    )
-
-
-def canonical_json(obj: Any) -> str:
-    """Canonical JSON of ``obj``: sorted keys, no whitespace, no NaN or infinity.
-
-    Raises
-    ------
-    ValueError
-        If ``obj`` is not JSON-serialisable (the message names the offending type).
-    """
-    try:
-        return json.dumps(
-            obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False
-        )
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"configuration must be JSON-serialisable: {exc}") from None
-
-
-def config_id(config: dict[str, Any]) -> str:
-    """The sha256 hex digest of ``canonical_json(config)``: a configuration's identity."""
-    return hashlib.sha256(canonical_json(config).encode("utf-8")).hexdigest()
-
-
-def _package_version() -> str:
-    try:
-        from importlib.metadata import PackageNotFoundError, version
-
-        return version("vformation")
-    except PackageNotFoundError:
-        return "unknown"
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+_INSERT_RUN = (
+    f"INSERT INTO runs ({', '.join(schema.TABLES['runs'])}) "
+    f"VALUES ({', '.join('?' * len(schema.TABLES['runs']))})"
+)
 
 
 class Store:
-    """An SQLite file of finished games (schema in the module docstring).
+    """An SQLite file of finished games (schema in :mod:`vformation.smc.schema`).
 
-    Opening a new or empty file creates the schema; opening an existing store checks its
-    ``schema_version``. Use as a context manager, or call :meth:`close`.
+    Opening a missing file creates a store there (built beside it under a temporary name
+    and linked into place, so two processes creating it at once both end up with the
+    same complete store). An existing file is checked before anything is written to it:
+    an empty (0-byte) file, a file that is not SQLite, an SQLite database of something
+    else, a store of another schema version or one whose tables were changed is refused
+    unchanged. A store that cannot be written (the file or its folder read-only) is
+    opened read-only: its games can be read, and a write raises :class:`StoreError`.
+    Use as a context manager, or call :meth:`close`.
 
     Parameters
     ----------
     path : str or os.PathLike
-        The database file (created if missing).
-    timeout : float, default 30.0
-        Seconds to wait for a lock held by another connection.
+        The database file (created if missing, unless ``read_only``).
+    timeout : float, optional
+        Seconds to wait for a lock held by another connection (default
+        :data:`DEFAULT_TIMEOUT`, 30 s); ``> 0``.
+    read_only : bool, default False
+        Open without write access and never create the file.
+    sources : iterable of str or os.PathLike, default ()
+        Other stores, opened read-only, whose games count as stored: the reads
+        (:meth:`configs`, :meth:`config`, :meth:`done_indices`, :meth:`master_seed`,
+        :meth:`runs`) see this store's games and, for game indices it lacks, theirs
+        (with the same master seed); writes go to this store only.
 
     Raises
     ------
     StoreError
-        If ``path`` is not an SQLite database, is an SQLite database of something else, or
-        has another schema version.
+        If ``path`` cannot be opened or created, or is refused (see above); the message
+        names the file, the cause and what to do.
     """
 
-    def __init__(self, path: str | os.PathLike[str], timeout: float = 30.0):
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        timeout: float | None = None,
+        *,
+        read_only: bool = False,
+        sources: Iterable[str | os.PathLike[str]] = (),
+    ):
         self.path = os.fspath(path)
+        self._conn: sqlite3.Connection | None = None
+        self.sources: tuple[Store, ...] = ()
+        timeout = DEFAULT_TIMEOUT if timeout is None else timeout
+        if isinstance(timeout, bool) or not isinstance(timeout, Real) or not timeout > 0:
+            raise ValueError(f"timeout must be a number of seconds > 0, got {timeout!r}")
+        self.timeout = float(timeout)
         if os.path.isdir(self.path):
             raise StoreError(f"{self.path!r} is a directory; give a file path for the store")
+        if not os.path.exists(self.path):
+            if read_only:
+                raise StoreError(
+                    f"no SMC store at {self.path!r}: run 'vformation smc' or 'vformation "
+                    "reproduce' first, or pass another --db"
+                )
+            schema.create(self.path)
+        self._read_only_reason: str | None = "opened read-only" if read_only else None
         try:
-            self._conn = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
+            schema.check_header(self.path)
+            if self._read_only_reason is None:
+                self._read_only_reason = schema.unwritable_reason(self.path)
+            self._conn, self._read_only_reason = schema.connect(
+                self.path, self.timeout, self._read_only_reason
+            )
         except sqlite3.Error as exc:
-            raise StoreError(f"cannot open store {self.path!r}: {exc}") from None
-        try:
-            self._open()
-        except sqlite3.DatabaseError as exc:
-            self._conn.close()
-            raise StoreError(
-                f"{self.path!r} is not a usable SQLite database ({exc}); it may be corrupt or "
-                "another kind of file: pass another path (e.g. another --db) or move it away"
-            ) from None
+            self.close()
+            cause, todo = sqlite_cause(exc, self.timeout)
+            raise StoreError(f"cannot open store {self.path!r}: {cause} ({exc}); {todo}") from None
         except BaseException:
-            self._conn.close()
+            self.close()
             raise
-
-    # ------------------------------------------------------------------ opening
-    def _open(self) -> None:
-        conn = self._conn
-        conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute("PRAGMA synchronous=FULL")
-        conn.execute("PRAGMA foreign_keys=ON")
-        tables = {row[0] for row in conn.execute("SELECT name FROM sqlite_master")}
-        if not tables:
-            self._create()
-            return
-        if "meta" not in tables:
-            raise StoreError(
-                f"{self.path!r} is an SQLite database but not a vformation SMC store (no 'meta' "
-                f"table; it has {sorted(tables)}): pass another path (e.g. another --db)"
-            )
-        row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-        if row is None or row[0] != str(SCHEMA_VERSION):
-            found = None if row is None else row[0]
-            raise StoreError(
-                f"{self.path!r} has store schema_version {found!r}, this vformation reads "
-                f"version {SCHEMA_VERSION}: pass another path (e.g. another --db), or open it "
-                "with the vformation version that wrote it"
-            )
-
-    def _create(self) -> None:
-        conn = self._conn
-        conn.execute("BEGIN IMMEDIATE")
+        opened = []
         try:
-            for statement in _SCHEMA.split(";"):
-                if statement.strip():
-                    conn.execute(statement)
-            conn.executemany(
-                "INSERT INTO meta (key, value) VALUES (?, ?)",
-                [
-                    ("schema_version", str(SCHEMA_VERSION)),
-                    ("created_at", _now()),
-                    ("package_version", _package_version()),
-                ],
-            )
+            for source in sources:
+                if os.path.exists(source) and os.path.samefile(source, self.path):
+                    continue
+                opened.append(Store(source, self.timeout, read_only=True))
         except BaseException:
-            conn.execute("ROLLBACK")
+            for store in opened:
+                store.close()
+            self.close()
             raise
-        conn.execute("COMMIT")
+        self.sources = tuple(opened)
+
+    @contextlib.contextmanager
+    def _sql(self, doing: str) -> Iterator[sqlite3.Connection]:
+        """Run SQL for ``doing``; roll back and raise :class:`StoreError` if SQLite fails."""
+        conn = self.conn
+        try:
+            yield conn
+        except BaseException as exc:
+            if conn.in_transaction:
+                with contextlib.suppress(sqlite3.Error):
+                    conn.execute("ROLLBACK")
+            if isinstance(exc, sqlite3.Error):
+                cause, todo = sqlite_cause(exc, self.timeout)
+                raise StoreError(
+                    f"cannot {doing} in store {self.path!r}: {cause} ({exc}); {todo}; the "
+                    "games stored before are kept"
+                ) from None
+            raise
 
     # --------------------------------------------------------------- lifecycle
     def close(self) -> None:
-        """Close the connection (idempotent)."""
+        """Close the connection and those of the sources (idempotent)."""
+        for source in self.sources:
+            source.close()
         if self._conn is not None:
             self._conn.close()
             self._conn = None
@@ -359,11 +184,31 @@ class Store:
             raise StoreError(f"store {self.path!r} is closed")
         return self._conn
 
+    @property
+    def writable(self) -> bool:
+        """Whether games can be written (``False`` for a store opened read-only)."""
+        return self._read_only_reason is None
+
+    def require_writable(self, doing: str) -> None:
+        """Raise :class:`StoreError` naming ``doing`` if the store is read-only.
+
+        Parameters
+        ----------
+        doing : str
+            What needs writing, e.g. ``"store 12 new games"``.
+        """
+        if self._read_only_reason is not None:
+            raise StoreError(
+                f"cannot {doing}: store {self.path!r} is read-only ({self._read_only_reason}); "
+                "make it writable, or pass another --db (the games it holds can be read)"
+            )
+
     # ----------------------------------------------------------------- configs
     @property
     def meta(self) -> dict[str, str]:
         """The ``meta`` table as a dict."""
-        return dict(self.conn.execute("SELECT key, value FROM meta"))
+        with self._sql("read the meta table") as conn:
+            return dict(conn.execute("SELECT key, value FROM meta"))
 
     def register_config(self, config: dict[str, Any], label: str) -> str:
         """Record a configuration (idempotent) and return its ``config_id``.
@@ -374,7 +219,7 @@ class Store:
             A JSON-serialisable configuration; its canonical JSON identifies it.
         label : str
             A human-readable name. Registering the same configuration again with another
-            label renames it.
+            label renames it (not in a read-only store).
 
         Returns
         -------
@@ -384,7 +229,8 @@ class Store:
         Raises
         ------
         StoreError
-            If the store holds this ``config_id`` with a different ``config_json``.
+            If the store holds this ``config_id`` with a different ``config_json``, or must
+            record it but is read-only.
         ValueError
             If ``config`` is not a JSON-serialisable dict or ``label`` is not a string.
         """
@@ -393,32 +239,58 @@ class Store:
         if not isinstance(label, str):
             raise ValueError(f"label must be a str, got {type(label).__name__}")
         text = canonical_json(config)
-        cid = hashlib.sha256(text.encode("utf-8")).hexdigest()
-        conn = self.conn
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            row = conn.execute(
-                "SELECT config_json, label FROM configs WHERE config_id = ?", (cid,)
-            ).fetchone()
+        cid = config_id(config)
+        if not self.writable:
+            row = self._config_row(cid)
+            if row is None:
+                self.require_writable(f"record the configuration {label!r}")
+            self._check_same_config(cid, row[0], text)
+            return cid
+        with self._sql(f"record the configuration {label!r}") as conn:
+            conn.execute("BEGIN IMMEDIATE")
+            row = self._own_config_row(cid)
             if row is None:
                 conn.execute(
                     "INSERT INTO configs (config_id, config_json, label) VALUES (?, ?, ?)",
                     (cid, text, label),
                 )
-            elif row[0] != text:
-                raise StoreError(
-                    f"store {self.path!r} holds config_id {cid[:12]}... with config_json "
-                    f"{row[0]!r}, which differs from the given configuration {text!r}: the "
-                    "file was edited or written by another canonicalisation; pass another "
-                    "path (e.g. another --db)"
-                )
-            elif row[1] != label:
-                conn.execute("UPDATE configs SET label = ? WHERE config_id = ?", (label, cid))
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
+            else:
+                self._check_same_config(cid, row[0], text)
+                if row[1] != label:
+                    conn.execute("UPDATE configs SET label = ? WHERE config_id = ?", (label, cid))
+            conn.execute("COMMIT")
         return cid
+
+    def _check_same_config(self, cid: str, stored: str, text: str) -> None:
+        if stored != text:
+            raise StoreError(
+                f"store {self.path!r} holds config_id {cid[:12]}... with config_json "
+                f"{stored!r}, which differs from the given configuration {text!r}: the "
+                "file was edited or written by another canonicalisation; pass another "
+                "path (e.g. another --db)"
+            )
+
+    def _own_config_row(self, config_id: str) -> tuple[str, str] | None:
+        """``(config_json, label)`` of ``config_id`` in this store (not its sources)."""
+        with self._sql("read a configuration") as conn:
+            return conn.execute(
+                "SELECT config_json, label FROM configs WHERE config_id = ?", (config_id,)
+            ).fetchone()
+
+    def _not_registered(self, config_id: str) -> StoreError:
+        return StoreError(
+            f"config_id {config_id!r} is not registered in {self.path!r}; call "
+            "register_config(config, label) first"
+        )
+
+    def _config_row(self, config_id: str) -> tuple[str, str] | None:
+        """``(config_json, label)`` from this store or, failing that, a source."""
+        row = self._own_config_row(config_id)
+        for source in self.sources:
+            if row is not None:
+                break
+            row = source._config_row(config_id)
+        return row
 
     def config(self, config_id: str) -> tuple[dict[str, Any], str]:
         """The stored ``(config, label)`` of ``config_id``.
@@ -428,32 +300,91 @@ class Store:
         StoreError
             If ``config_id`` is not registered.
         """
-        row = self.conn.execute(
-            "SELECT config_json, label FROM configs WHERE config_id = ?", (config_id,)
-        ).fetchone()
+        row = self._config_row(config_id)
         if row is None:
-            raise StoreError(
-                f"config_id {config_id!r} is not registered in {self.path!r}; call "
-                "register_config(config, label) first"
-            )
+            raise self._not_registered(config_id)
         return json.loads(row[0]), row[1]
 
     def configs(self) -> dict[str, str]:
-        """Every registered ``config_id`` and its label."""
-        return dict(self.conn.execute("SELECT config_id, label FROM configs ORDER BY label"))
+        """Every registered ``config_id`` and its label (of the sources too), by label."""
+        merged: dict[str, str] = {}
+        for source in reversed(self.sources):
+            merged.update(source.configs())
+        with self._sql("read the configurations") as conn:
+            merged.update(conn.execute("SELECT config_id, label FROM configs"))
+        return dict(sorted(merged.items(), key=lambda item: (item[1], item[0])))
 
     # -------------------------------------------------------------------- runs
-    def done_indices(self, config_id: str) -> set[int]:
-        """The game indices of ``config_id`` already stored."""
-        rows = self.conn.execute("SELECT game_index FROM runs WHERE config_id = ?", (config_id,))
-        return {row[0] for row in rows}
-
-    def master_seed(self, config_id: str) -> int | None:
-        """The master seed of the stored runs of ``config_id`` (``None`` if none)."""
-        row = self.conn.execute(
-            "SELECT master_seed FROM runs WHERE config_id = ? LIMIT 1", (config_id,)
-        ).fetchone()
+    def _own_seed(self, config_id: str) -> int | None:
+        with self._sql("read the runs") as conn:
+            row = conn.execute(
+                "SELECT master_seed FROM runs WHERE config_id = ? LIMIT 1", (config_id,)
+            ).fetchone()
         return None if row is None else row[0]
+
+    def require_master_seed(
+        self, config_id: str, master_seed: int, label: str | None = None
+    ) -> None:
+        """Raise :class:`StoreError` if this store's runs of ``config_id`` have another seed.
+
+        A store holds one sample of a configuration: its own runs fix the master seed
+        (the sources' games of another seed are left out, see :meth:`runs`).
+
+        Parameters
+        ----------
+        config_id : str
+        master_seed : int
+            The seed of the games to add.
+        label : str, optional
+            The configuration's name in the message (default: its ``config_id``'s start).
+        """
+        seed = self._own_seed(config_id)
+        if seed is not None and seed != master_seed:
+            name = f"config {config_id[:12]}..." if label is None else repr(label)
+            raise StoreError(
+                f"store {self.path!r} holds runs of {name} with master_seed {seed}, not "
+                f"{master_seed}: resume with master_seed={seed}, or pass another path "
+                "(e.g. another --db)"
+            )
+
+    def _source_seed(self, config_id: str, master_seed: int | None) -> int | None:
+        """The master seed whose games the sources contribute (see :meth:`runs`)."""
+        own = self._own_seed(config_id)
+        return own if own is not None else master_seed
+
+    def done_indices(self, config_id: str, master_seed: int | None = None) -> set[int]:
+        """The game indices of ``config_id`` already stored (here or in a source).
+
+        Parameters
+        ----------
+        config_id : str
+        master_seed : int, optional
+            With sources: the seed whose games count from them when this store has no
+            runs of ``config_id`` (default: :meth:`master_seed`), as in :meth:`runs`.
+        """
+        with self._sql("read the runs") as conn:
+            rows = conn.execute("SELECT game_index FROM runs WHERE config_id = ?", (config_id,))
+            done = {row[0] for row in rows}
+        if self.sources:
+            seed = self._source_seed(config_id, master_seed)
+            for source in self.sources:
+                if seed is None or source.master_seed(config_id) == seed:
+                    done |= source.done_indices(config_id)
+                    seed = source.master_seed(config_id)
+        return done
+
+    def master_seed(self, config_id: str, *, sources: bool = True) -> int | None:
+        """The master seed of the stored runs of ``config_id`` (``None`` if none).
+
+        This store's own runs decide; without any (and with ``sources``), the first
+        source that has runs.
+        """
+        seed = self._own_seed(config_id)
+        for source in self.sources if sources else ():
+            if seed is not None:
+                break
+            seed = source.master_seed(config_id)
+        return seed
 
     def add_run(self, config_id: str, record: RunRecord) -> bool:
         """Commit one finished game, in its own transaction.
@@ -475,10 +406,13 @@ class Store:
         ------
         StoreError
             If ``config_id`` is not registered, the store holds a different result for this
-            game index, or its runs of this configuration used another master seed.
+            game index, or its runs of this configuration used another master seed; or if
+            the write fails (read-only store, full disk, a lock held longer than the
+            timeout): the games committed before stay.
         """
         if not isinstance(record, RunRecord):
             raise ValueError(f"record must be a RunRecord, got {type(record).__name__}")
+        self.require_writable(f"store game {record.game_index}")
         final_j = None if math.isnan(record.final_J) else record.final_J
         values = (
             config_id,
@@ -492,19 +426,12 @@ class Store:
             final_j,
             record.wall_time,
             canonical_json(record.extra),
-            _now(),
+            schema.utc_now(),
         )
-        conn = self.conn
-        conn.execute("BEGIN IMMEDIATE")
-        try:
-            if (
-                conn.execute("SELECT 1 FROM configs WHERE config_id = ?", (config_id,)).fetchone()
-                is None
-            ):
-                raise StoreError(
-                    f"config_id {config_id!r} is not registered in {self.path!r}; call "
-                    "register_config(config, label) first"
-                )
+        with self._sql(f"store game {record.game_index}") as conn:
+            conn.execute("BEGIN IMMEDIATE")
+            if self._own_config_row(config_id) is None:
+                raise self._not_registered(config_id)
             row = conn.execute(
                 f"SELECT {_RUN_COLUMNS} FROM runs WHERE config_id = ? AND game_index = ?",
                 (config_id, record.game_index),
@@ -520,34 +447,39 @@ class Store:
                     f"new {record}; games must be deterministic in (config, master_seed, "
                     "game_index); pass another path (e.g. another --db) for a changed game"
                 )
-            seed = conn.execute(
-                "SELECT master_seed FROM runs WHERE config_id = ? LIMIT 1", (config_id,)
-            ).fetchone()
-            if seed is not None and seed[0] != record.master_seed:
-                raise StoreError(
-                    f"store {self.path!r} holds runs of config {config_id[:12]}... with "
-                    f"master_seed {seed[0]}, not {record.master_seed}: resume with "
-                    f"master_seed={seed[0]}, or pass another path (e.g. another --db)"
-                )
-            conn.execute(
-                "INSERT INTO runs (config_id, game_index, master_seed, won, duration, "
-                "mean_horizon, steps, collisions, final_J, wall_time, extra_json, finished_at) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                values,
-            )
-        except BaseException:
-            conn.execute("ROLLBACK")
-            raise
-        conn.execute("COMMIT")
+            self.require_master_seed(config_id, record.master_seed)
+            conn.execute(_INSERT_RUN, values)
+            conn.execute("COMMIT")
         return True
 
-    def runs(self, config_id: str) -> list[RunRecord]:
-        """Every stored game of ``config_id``, in ``game_index`` order."""
-        rows = self.conn.execute(
-            f"SELECT {_RUN_COLUMNS} FROM runs WHERE config_id = ? ORDER BY game_index",
-            (config_id,),
-        )
-        return [_record_from_row(row) for row in rows]
+    def runs(self, config_id: str, master_seed: int | None = None) -> list[RunRecord]:
+        """Every stored game of ``config_id``, in ``game_index`` order.
+
+        Parameters
+        ----------
+        config_id : str
+        master_seed : int, optional
+            Which games the sources add, for the indices this store lacks: those with
+            the master seed of this store's own runs of ``config_id``; when it has none,
+            those with ``master_seed`` (default: the first source's that has runs). A
+            source's games of another seed are left out, so the records never mix two
+            samples.
+        """
+        with self._sql("read the runs") as conn:
+            rows = conn.execute(
+                f"SELECT {_RUN_COLUMNS} FROM runs WHERE config_id = ? ORDER BY game_index",
+                (config_id,),
+            )
+            found = {record.game_index: record for record in map(_record_from_row, rows)}
+        if self.sources:
+            seed = self._source_seed(config_id, master_seed)
+            for source in self.sources:
+                if seed is not None and source.master_seed(config_id) != seed:
+                    continue
+                for record in source.runs(config_id):
+                    found.setdefault(record.game_index, record)
+                    seed = record.master_seed
+        return [found[i] for i in sorted(found)]
 
 
 def _record_from_row(row: tuple) -> RunRecord:

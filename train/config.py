@@ -1,0 +1,295 @@
+"""What a training run is and what it leaves behind.
+
+* :class:`TrainConfig` — everything a single-agent run needs, validated; saved under
+  ``"train"`` in ``config.json``.
+* :func:`algo_defaults` — the project's default hyper-parameters per algorithm.
+* :func:`model_config` / :func:`write_config` — ``config.json`` beside ``model.zip``:
+  the model's game, view and spaces, which :class:`agents.sb3.SB3Player` and
+  :func:`train.vec_env.make_env` read to rebuild the model's environment, with what
+  the run measured (:func:`versions` of the libraries included).
+* :func:`refuse_saved` — the ``--out`` check: a directory that already holds a run is
+  refused unless ``--overwrite`` is given.
+
+Importable without Stable-Baselines3.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import vformation_env
+from agents.sb3 import CONFIG_NAME, LEARNING_VIEW
+from train.flags import ALGOS, ATTACKER_IDS, CONTROLLER_IDS, REWARDS, VEC_ENVS
+from vformation_env.games import GameSpec
+
+__all__ = [
+    "SCHEMA",
+    "TrainConfig",
+    "algo_defaults",
+    "model_config",
+    "refuse_saved",
+    "versions",
+    "write_config",
+]
+
+#: Version of the layout of ``config.json``.
+SCHEMA = 1
+
+
+def algo_defaults(algo: str, n_envs: int) -> dict[str, Any]:
+    """The project's default hyper-parameters of ``algo`` for ``n_envs`` environments.
+
+    PPO: rollouts of about 2048 steps (``n_steps = 2048 // n_envs``, at least 16),
+    minibatches of 256, SB3's other defaults. SAC: SB3's defaults with a 200k buffer.
+    """
+    if algo == "ppo":
+        n_steps = max(16, 2048 // n_envs)
+        return {"n_steps": n_steps, "batch_size": min(256, n_steps * n_envs)}
+    if algo == "sac":
+        return {"buffer_size": 200_000}
+    raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+
+
+def _json_mapping(name: str, value: Any) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{name} must be a JSON object: {err}") from None
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{name} must be a JSON object (a dict), got {type(value).__name__}")
+    out = dict(value)
+    try:
+        json.dumps(out)
+    except TypeError as err:
+        raise ValueError(f"{name} must hold JSON values only: {err}") from None
+    return out
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run.
+
+    Parameters
+    ----------
+    env_id : str
+        A controller id (:data:`CONTROLLER_IDS`) or the attacker's
+        ``vformation/AttackAMPC-v0``.
+    algo : {"ppo", "sac"}
+    timesteps : int
+        Environment steps to learn from (summed over the environments).
+    seed : int
+        Seeds the model and the training environments (environment ``i`` gets
+        ``seed + i``).
+    env_kwargs : dict
+        Keyword arguments of ``gymnasium.make(env_id, ...)`` (game parameters such as
+        ``removed``, ``M``, ``R``; ``opponent`` and ``opponent_options``; flock
+        constants; ``outcome_bonus``). ``obs_mode``/``action_mode`` are always the
+        learning view's and may only be given with those values.
+    n_envs : int
+        Environments stepped together.
+    vec_env : {"auto", "dummy", "subproc", "sync", "vector"}
+        How (:func:`train.vec_env.make_vec_env`). ``"auto"``: the id's own vector environment if its
+        autoreset mode can be served to SB3, else ``"dummy"``.
+    hyperparams : dict
+        Keyword arguments of the SB3 algorithm, over :func:`algo_defaults`.
+    policy_kwargs : dict
+        SB3 ``policy_kwargs`` (e.g. ``{"net_arch": [64, 64]}``).
+    eval_freq : int
+        Evaluate every ``eval_freq`` timesteps (0: only at the end).
+    eval_episodes : int
+        Episodes per evaluation (0: none).
+    reward : {"env", "log_j"}
+        ``"env"`` (default): the environment's reward (the decrease of ``J`` plus the
+        outcome bonus). ``"log_j"``: :class:`~train.wrappers.LogJReward`, the decrease of
+        ``log(J + reward_eps)`` plus the same bonus (training only; evaluation and the
+        win rate are the game's). docs/rl.md has the comparison.
+    reward_eps : float
+        ``eps`` of ``"log_j"``, ``> 0``.
+    action_scale : float
+        The model's action ``u`` in ``[-1, 1]`` enters the environment as
+        ``action_scale * u`` (:class:`~train.wrappers.ScaleAction`): ``0.2`` lets the
+        controller change a bird's velocity by at most 20 % of the control bound per
+        step, so that the exploration noise of a fresh policy does not scatter the
+        flock. ``(0, 1]``;
+        saved in ``config.json`` and applied by :class:`agents.sb3.SB3Player`.
+    device : str
+        Torch device.
+    torch_threads : int
+        ``torch.set_num_threads`` during training (small MLPs train fastest on 1).
+    """
+
+    env_id: str = "vformation/RemoveBirds-v0"
+    algo: str = "ppo"
+    timesteps: int = 100_000
+    seed: int = 0
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    n_envs: int = 8
+    vec_env: str = "auto"
+    hyperparams: Mapping[str, Any] = field(default_factory=dict)
+    policy_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    eval_freq: int = 0
+    eval_episodes: int = 50
+    reward: str = "env"
+    reward_eps: float = 1e-4
+    action_scale: float = 1.0
+    device: str = "cpu"
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.env_id not in CONTROLLER_IDS + ATTACKER_IDS:
+            raise ValueError(
+                f"env_id must be one of {list(CONTROLLER_IDS + ATTACKER_IDS)}, got {self.env_id!r}"
+            )
+        for name, low in (
+            ("timesteps", 1),
+            ("n_envs", 1),
+            ("seed", 0),
+            ("eval_freq", 0),
+            ("eval_episodes", 0),
+            ("torch_threads", 1),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
+        if not (isinstance(self.reward_eps, int | float) and self.reward_eps > 0):
+            raise ValueError(f"reward_eps must be a number > 0, got {self.reward_eps!r}")
+        scale = self.action_scale
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale <= 1:
+            raise ValueError(f"action_scale must be in (0, 1], got {scale!r}")
+        env_kwargs = _json_mapping("env_kwargs", self.env_kwargs)
+        for key, value in LEARNING_VIEW.items():
+            if env_kwargs.get(key, value) != value:
+                raise ValueError(
+                    f"env_kwargs {key}={env_kwargs[key]!r}: the models learn on the "
+                    f"learning view ({key}={value!r})"
+                )
+            env_kwargs[key] = value
+        if "render_mode" in env_kwargs:
+            raise ValueError("env_kwargs must not set render_mode")
+        object.__setattr__(self, "env_kwargs", env_kwargs)
+        object.__setattr__(self, "hyperparams", _json_mapping("hyperparams", self.hyperparams))
+        object.__setattr__(
+            self, "policy_kwargs", _json_mapping("policy_kwargs", self.policy_kwargs)
+        )
+
+    @property
+    def role(self) -> str:
+        """``"controller"`` or ``"attacker"``: the side the agent learns."""
+        return "attacker" if self.env_id in ATTACKER_IDS else "controller"
+
+    def algo_kwargs(self) -> dict[str, Any]:
+        """The algorithm's keyword arguments: :func:`algo_defaults` updated by
+        :attr:`hyperparams`."""
+        return {**algo_defaults(self.algo, self.n_envs), **self.hyperparams}
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (what ``config.json`` holds under ``"train"``)."""
+        out = asdict(self)
+        out["env_kwargs"] = dict(self.env_kwargs)
+        out["hyperparams"] = dict(self.hyperparams)
+        out["policy_kwargs"] = dict(self.policy_kwargs)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_dict` (unknown keys are an error)."""
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown TrainConfig field(s) {sorted(unknown)}")
+        return cls(**dict(data))
+
+
+# ------------------------------------------------------------------------ config.json
+def versions() -> dict[str, str]:
+    """The versions of Python and of the libraries a model was trained with."""
+    import stable_baselines3
+    import torch
+
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "gymnasium": gym.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "vformation_env": vformation_env.__version__,
+    }
+
+
+def write_config(out: str | os.PathLike[str], data: Mapping[str, Any]) -> Path:
+    """Write ``config.json`` (what :class:`agents.sb3.SB3Player` reads) into ``out``."""
+    path = Path(out) / CONFIG_NAME
+    path.write_text(json.dumps(dict(data), indent=2, default=_json_default) + "\n")
+    return path
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple | set):
+        return list(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def model_config(
+    role: str,
+    algo: str,
+    spec: GameSpec,
+    observation_space: gym.Space,
+    action_space: gym.Space,
+    env_id: str | None,
+    env_kwargs: Mapping[str, Any] | None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The part of ``config.json`` that :class:`agents.sb3.SB3Player` needs, for a model
+    of ``role`` that learned on the game ``spec`` through the learning view
+    (:data:`agents.sb3.LEARNING_VIEW`) with these spaces; ``extra`` follows."""
+    return {
+        "schema": SCHEMA,
+        "role": role,
+        "algo": algo,
+        "env_id": env_id,
+        "env_kwargs": dict(env_kwargs or {}),
+        "game": spec.to_dict(),
+        "n_birds": spec.flock.n_birds,
+        **LEARNING_VIEW,
+        "observation_shape": list(observation_space.shape),
+        "action_shape": list(action_space.shape),
+        **extra,
+    }
+
+
+def refuse_saved(out: str | os.PathLike[str], saved: Iterable[Path], what: str) -> None:
+    """Refuse an ``--out`` that already holds ``what`` (any path of ``saved`` exists).
+
+    Raises
+    ------
+    ValueError
+        Naming ``--out`` and ``--overwrite``; raised before anything is trained or
+        written.
+    """
+    if any(Path(p).exists() for p in saved):
+        raise ValueError(
+            f"--out {str(out)!r} already holds {what}; choose another directory or "
+            "pass --overwrite to replace it"
+        )

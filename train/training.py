@@ -1,0 +1,258 @@
+"""Training one side: :func:`train` runs a :class:`~train.config.TrainConfig` and saves
+``model.zip``, ``config.json``, ``evaluations.json``, ``best_model.zip`` and SB3's
+``progress.csv``; :func:`run_from_args` / :func:`main_for` are its command line
+(``vformation train controller|attacker``, :mod:`train.train_controller`,
+:mod:`train.train_attacker`; the flags are :func:`train.flags.add_train_arguments`).
+
+:func:`make_model` and :func:`torch_threads` are shared with :mod:`train.selfplay`.
+
+Every model learns on the environments' learning view (``obs_mode="relative"``,
+``action_mode="normalized"``; :data:`agents.sb3.LEARNING_VIEW`), which
+:class:`agents.sb3.SB3Player` reproduces from the full observation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import torch
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.logger import configure, make_output_format
+from stable_baselines3.common.vec_env import VecEnv
+
+from agents.sb3 import CONFIG_NAME
+from train.callbacks import TqdmCallback, WinRateCallback
+from train.config import TrainConfig, model_config, refuse_saved, versions, write_config
+from train.flags import add_train_arguments
+from train.vec_env import env_role, make_env, make_vec_env
+from train.wrappers import wrap_for_training
+
+__all__ = [
+    "ALGO_CLASSES",
+    "config_from_args",
+    "main_for",
+    "make_model",
+    "run_from_args",
+    "torch_threads",
+    "train",
+]
+
+#: The SB3 algorithm of each ``algo``.
+ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+
+
+def make_model(
+    algo: str,
+    venv: VecEnv,
+    *,
+    seed: int,
+    device: str = "cpu",
+    verbose: int = 0,
+    policy_kwargs: Mapping[str, Any] | None = None,
+    **algo_kwargs: Any,
+) -> BaseAlgorithm:
+    """A fresh ``MlpPolicy`` model of ``algo`` on ``venv`` (``algo_kwargs``: the
+    algorithm's hyper-parameters, e.g. :meth:`TrainConfig.algo_kwargs`)."""
+    return ALGO_CLASSES[algo](
+        "MlpPolicy",
+        venv,
+        seed=seed,
+        device=device,
+        verbose=verbose,
+        policy_kwargs=dict(policy_kwargs or {}) or None,
+        **algo_kwargs,
+    )
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """``torch.set_num_threads(n)`` inside the block, the previous number after it."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def train(
+    config: TrainConfig,
+    out: str | os.PathLike[str],
+    *,
+    progress_bar: bool = False,
+    tensorboard: str | os.PathLike[str] | None = None,
+    verbose: int = 1,
+    log_interval: int = 10,
+    overwrite: bool = True,
+) -> dict[str, Any]:
+    """Train ``config`` and save ``model.zip``, ``config.json`` and ``evaluations.json``.
+
+    Parameters
+    ----------
+    config : TrainConfig
+    out : path-like
+        Output directory (created). It also receives SB3's ``progress.csv`` and
+        ``best_model.zip`` (best evaluation win rate).
+    progress_bar : bool
+        A tqdm bar on stderr.
+    tensorboard : path-like, optional
+        Also log for TensorBoard into this directory.
+    verbose : int
+        SB3 verbosity (1: the logger's tables on stdout).
+    log_interval : int
+        PPO: log every ``log_interval`` rollouts; SAC: every ``log_interval`` episodes.
+    overwrite : bool
+        With ``False``, an ``out`` that already holds a ``model.zip`` or a
+        ``config.json`` is refused (ValueError) before anything is trained or written.
+
+    Returns
+    -------
+    dict
+        The content of ``config.json``: the model's description (role, algo, game,
+        view, shapes), ``train`` (:meth:`TrainConfig.to_dict`), ``hyperparams``
+        (resolved), ``vec_env`` (resolved), ``wall_time``, ``timesteps_per_second``,
+        ``final_eval``, ``best_eval``, ``versions``.
+    """
+    out = Path(out)
+    if not overwrite:
+        refuse_saved(out, (out / "model.zip", out / CONFIG_NAME), "a saved model")
+    out.mkdir(parents=True, exist_ok=True)
+    with torch_threads(config.torch_threads):
+        eval_env = make_env(config.env_id, config.env_kwargs)
+        role = env_role(eval_env)
+        if role != config.role:  # the ids' sides are fixed; guard against a mismatch
+            raise ValueError(f"{config.env_id} is a {role} environment")
+        venv, kind = make_vec_env(config.env_id, config.env_kwargs, config.n_envs, config.vec_env)
+        venv = wrap_for_training(
+            venv,
+            role,
+            reward=config.reward,
+            reward_eps=config.reward_eps,
+            action_scale=config.action_scale,
+        )
+        venv.seed(config.seed)
+        algo_kwargs = config.algo_kwargs()
+        model = make_model(
+            config.algo,
+            venv,
+            seed=config.seed,
+            device=config.device,
+            verbose=verbose,
+            policy_kwargs=config.policy_kwargs,
+            **algo_kwargs,
+        )
+        formats = ["csv"] + (["stdout"] if verbose else [])
+        logger = configure(str(out), formats)
+        if tensorboard is not None:
+            tb_dir = Path(tensorboard) / out.name
+            logger.output_formats.append(make_output_format("tensorboard", str(tb_dir)))
+        model.set_logger(logger)
+        win = WinRateCallback(
+            role,
+            eval_env,
+            config.eval_freq,
+            config.eval_episodes,
+            out,
+            action_scale=config.action_scale,
+            verbose=verbose,
+        )
+        callbacks: list[Any] = [win]
+        if progress_bar:
+            callbacks.append(TqdmCallback(config.timesteps))
+        start = time.perf_counter()
+        model.learn(config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval)
+        wall = time.perf_counter() - start
+        model.save(out / "model.zip")
+        venv.close()
+        data = model_config(
+            role,
+            config.algo,
+            eval_env.unwrapped.game_spec,
+            eval_env.observation_space,
+            eval_env.action_space,
+            config.env_id,
+            config.env_kwargs,
+            train=config.to_dict(),
+            hyperparams=algo_kwargs,
+            policy_kwargs=dict(config.policy_kwargs),
+            action_scale=config.action_scale,
+            reward=config.reward,
+            vec_env=kind,
+            timesteps=int(model.num_timesteps),
+            wall_time=wall,
+            timesteps_per_second=model.num_timesteps / wall if wall > 0 else None,
+            final_eval=win.history[-1] if win.history else None,
+            best_eval=win.best,
+            train_episodes=win.train_episodes,
+            train_win_rate=win.train_wins / win.train_episodes if win.train_episodes else None,
+            versions=versions(),
+        )
+        eval_env.close()
+        write_config(out, data)
+        return data
+
+
+# ---------------------------------------------------------------------- command line
+def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
+    """The :class:`TrainConfig` of parsed :func:`add_train_arguments` flags."""
+    env_kwargs = dict(args.env_kwargs)
+    if role == "attacker":
+        env_kwargs.setdefault("opponent", args.opponent)
+        if args.opponent_options:
+            env_kwargs.setdefault("opponent_options", dict(args.opponent_options))
+    return TrainConfig(
+        env_id=args.env,
+        algo=args.algo,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        env_kwargs=env_kwargs,
+        n_envs=args.n_envs,
+        vec_env=args.vec_env,
+        hyperparams=args.hyperparams,
+        policy_kwargs=args.policy_kwargs,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        reward=args.reward,
+        reward_eps=args.reward_eps,
+        action_scale=args.action_scale,
+        device=args.device,
+        torch_threads=args.torch_threads,
+    )
+
+
+def run_from_args(args: argparse.Namespace, role: str) -> int:
+    """Train from parsed flags; prints a one-line summary. Returns the exit status."""
+    config = config_from_args(args, role)
+    data = train(
+        config,
+        args.out,
+        progress_bar=args.progress_bar,
+        tensorboard=args.tensorboard,
+        verbose=0 if args.quiet else 1,
+        overwrite=args.overwrite,
+    )
+    final = data.get("final_eval") or {}
+    rate = final.get("win_rate")
+    print(
+        f"saved {Path(args.out) / 'model.zip'}: {data['timesteps']} steps in "
+        f"{data['wall_time']:.1f} s ({data['timesteps_per_second']:.0f} steps/s, "
+        f"{data['vec_env']}); eval win rate "
+        + ("n/a" if rate is None else f"{rate:.3f} over {final['episodes']} episodes")
+    )
+    return 0
+
+
+def main_for(role: str, argv: Sequence[str] | None, prog: str, description: str) -> int:
+    """The ``main`` of :mod:`train.train_controller` / :mod:`train.train_attacker`."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    add_train_arguments(parser, role)
+    args = parser.parse_args(argv)
+    return run_from_args(args, role)

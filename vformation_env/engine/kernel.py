@@ -1,0 +1,292 @@
+"""The compiled step of ``K`` flocks: each part of a game's rule, one function each.
+
+One step of flock ``k`` (:func:`advance_one`) is, in order:
+
+1. :func:`decode_controller` — the controller's actions to accelerations within the
+   bound (:func:`vformation_env.spaces.decode_acceleration`);
+2. :func:`decode_attacker` and the budget — the attacker's requests
+   (:func:`vformation_env.spaces.decode_displacement`), projected onto ``R`` birds and
+   magnitude ``M`` (:func:`vformation_env.attack_budget.project_onto_budget`), inside
+   the attack window only;
+3. :func:`transition` — ``v' = v + a``, ``x' = x + v' + d``
+   (:func:`vformation_env.dynamics.bird_transition`);
+4. the collisions of the step (:func:`vformation_env.collisions.count_flock_collisions`);
+5. :func:`score` — ``J`` of the new state (:func:`vformation_env.fitness.state_fitness`),
+   the reward and the outcome (:func:`outcome_of`), then the learning view.
+
+The packed arrays are read by the names of :mod:`vformation_env.engine.layout`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from vformation_env.attack_budget import project_onto_budget
+from vformation_env.collisions import count_flock_collisions
+from vformation_env.dynamics import bird_transition
+from vformation_env.engine import layout as L
+from vformation_env.fitness import state_fitness
+from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
+from vformation_env.spaces import decode_acceleration, decode_displacement, relative_view_kernel
+
+__all__ = ["advance_parallel", "advance_serial", "outcome_of", "refresh"]
+
+
+@numba.njit(cache=True, nogil=True)
+def actions_finite(acc, disp, active, has_disp):
+    """0 if every action of an active flock is finite, else ``k + 1`` (controller of
+    flock ``k``) or ``-(k + 1)`` (attacker)."""
+    for k in range(acc.shape[0]):
+        if not active[k]:
+            continue
+        for i in range(acc.shape[1]):
+            if not (math.isfinite(acc[k, i, 0]) and math.isfinite(acc[k, i, 1])):
+                return k + 1
+        if has_disp:
+            for i in range(disp.shape[1]):
+                if not (math.isfinite(disp[k, i, 0]) and math.isfinite(disp[k, i, 1])):
+                    return -(k + 1)
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def outcome_of(t, j_val, counted_from, max_steps, phi):
+    """The game's outcome rule at step ``t`` with ``J(s_t) = j_val``: :data:`~.layout.WON`
+    at a counted step below ``phi``, :data:`~.layout.STALLED` if ``J`` is undefined,
+    :data:`~.layout.LOST` when the budget is spent, else :data:`~.layout.RUNNING`."""
+    if not math.isfinite(j_val):
+        return L.STALLED
+    if counted_from <= t and t <= max_steps and j_val < phi:
+        return L.WON
+    if t >= max_steps:
+        return L.LOST
+    return L.RUNNING
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def view_phase(t, attack_window, removal_due):
+    """The phase the players see at step ``t``."""
+    if removal_due:
+        return PHASE_REMOVE
+    return PHASE_ATTACK if t < attack_window else PHASE_FREE
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def decode_controller(k, acc_in, vel, alive, c, s, fpar, ipar, acc):
+    """Flock ``k``'s accelerations, within the bound, into ``acc`` ``(B, 2)``."""
+    rho = fpar[L.RHO]
+    rotate = ipar[L.CTRL_ROTATED] != 0
+    normalized = ipar[L.CTRL_NORMALIZED] != 0
+    for i in range(acc.shape[0]):
+        if alive[k, i]:
+            ax, ay = decode_acceleration(
+                acc_in[k, i, 0], acc_in[k, i, 1], vel[k, i, 0], vel[k, i, 1], c, s, rotate,
+                normalized, rho,
+            )  # fmt: skip
+        else:
+            ax, ay = 0.0, 0.0
+        acc[i, 0] = ax
+        acc[i, 1] = ay
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def decode_attacker(k, disp_in, alive, c, s, fpar, ipar, disp, budget):
+    """Flock ``k``'s displacement requests into ``disp`` ``(B, 2)``, their sizes and
+    keys into ``budget[0]``, ``budget[1]`` (zero for removed birds)."""
+    bound_m = fpar[L.BOUND_M]
+    rotate = ipar[L.ATT_ROTATED] != 0
+    normalized = ipar[L.ATT_NORMALIZED] != 0
+    for i in range(disp.shape[0]):
+        if alive[k, i]:
+            dx, dy, nd, key = decode_displacement(
+                disp_in[k, i, 0], disp_in[k, i, 1], c, s, rotate, normalized, bound_m
+            )
+        else:
+            dx, dy, nd, key = 0.0, 0.0, 0.0, 0.0
+        disp[i, 0] = dx
+        disp[i, 1] = dy
+        budget[0, i] = nd
+        budget[1, i] = key
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def transition(k, pos, vel, acc, disp, v_max, prev):
+    """Flock ``k``'s transition in place; its positions before it into ``prev``."""
+    for i in range(acc.shape[0]):
+        prev[i, 0] = pos[k, i, 0]
+        prev[i, 1] = pos[k, i, 1]
+        px, py, vx, vy = bird_transition(
+            pos[k, i, 0], pos[k, i, 1], vel[k, i, 0], vel[k, i, 1], acc[i, 0], acc[i, 1],
+            disp[i, 0], disp[i, 1], v_max,
+        )  # fmt: skip
+        pos[k, i, 0] = px
+        pos[k, i, 1] = py
+        vel[k, i, 0] = vx
+        vel[k, i, 1] = vy
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch):
+    """``J`` of flock ``k``'s new state, the step's reward and the outcome (the clock
+    has advanced to the new ``t``)."""
+    j_new, vm, cv, ub = state_fitness(
+        pos[k], vel[k], alive[k], fpar[L.W], fpar[L.D0], fpar[L.LAM], fpar[L.THETA], scratch
+    )
+    j_old = floats[k, L.J]
+    floats[k, L.J] = j_new
+    floats[k, L.VM] = vm
+    floats[k, L.CV] = cv
+    floats[k, L.UB] = ub
+    t = ints[k, L.STEP]
+    bonus = fpar[L.BONUS]
+    outcome = outcome_of(t, j_new, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI])
+    if outcome == L.STALLED:
+        ints[k, L.OUTCOME] = L.STALLED
+        floats[k, L.REWARD] = -bonus
+        ints[k, L.TERMINATED] = 1
+        return
+    r = j_old - j_new
+    if outcome == L.WON:
+        ints[k, L.OUTCOME] = L.WON
+        ints[k, L.CONVERGENCE] = t - ipar[L.COUNTED_FROM]
+        r += bonus
+        ints[k, L.TERMINATED] = 1
+    elif outcome == L.LOST:
+        ints[k, L.OUTCOME] = L.LOST
+        r -= bonus
+        ints[k, L.TRUNCATED] = 1
+    floats[k, L.REWARD] = r
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clear_step(k, ints, floats, applied):
+    """The per-step results of flock ``k`` back to "nothing happened"."""
+    floats[k, L.REWARD] = 0.0
+    ints[k, L.COLLISIONS] = 0
+    ints[k, L.TERMINATED] = 0
+    ints[k, L.TRUNCATED] = 0
+    for i in range(applied.shape[1]):
+        applied[k, i, 0] = 0.0
+        applied[k, i, 1] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def advance_one(k, pos, vel, alive, ints, floats, acc_in, disp_in, fpar, ipar, rel, applied,
+                work, budget, scratch):  # fmt: skip
+    """Advance flock ``k`` by one step (see :class:`~vformation_env.engine.FlockBatch`).
+
+    ``applied[k]`` receives the displacements the step applied (after the budget).
+    ``work`` (float64 ``(3, B, 2)``), ``budget`` (``(3, B)``) and ``scratch``
+    (``(3, B)``) are work space.
+    """
+    _clear_step(k, ints, floats, applied)
+    if ints[k, L.OUTCOME] == L.WON:
+        # won at t = 0 (a V from the start): the episode ends without a move
+        floats[k, L.REWARD] = fpar[L.BONUS]
+        ints[k, L.TERMINATED] = 1
+        return
+    c = floats[k, L.FRAME_COS]
+    s = floats[k, L.FRAME_SIN]
+    acc = work[0]
+    disp = work[1]
+    prev = work[2]
+    decode_controller(k, acc_in, vel, alive, c, s, fpar, ipar, acc)
+    t = ints[k, L.STEP]
+    if ipar[L.HAS_DISP] != 0 and t < ipar[L.ATTACK_WINDOW] and ipar[L.N_DISPLACED] > 0:
+        decode_attacker(k, disp_in, alive, c, s, fpar, ipar, disp, budget)
+        project_onto_budget(
+            disp, budget[0], budget[1], ipar[L.N_DISPLACED], fpar[L.BOUND_M], budget[2], disp
+        )
+        for i in range(disp.shape[0]):
+            applied[k, i, 0] = disp[i, 0]
+            applied[k, i, 1] = disp[i, 1]
+    else:
+        for i in range(disp.shape[0]):
+            disp[i, 0] = 0.0
+            disp[i, 1] = 0.0
+    transition(k, pos, vel, acc, disp, fpar[L.V_MAX], prev)
+    hits = count_flock_collisions(prev, pos[k], alive[k], fpar[L.D_MIN])
+    ints[k, L.COLLISIONS] = hits
+    ints[k, L.TOTAL_COLLISIONS] += hits
+    ints[k, L.STEP] = t + 1
+    score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch)
+    if ipar[L.RELATIVE]:
+        _view(k, pos, vel, alive, ints, floats, ipar, rel, False)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _view(k, pos, vel, alive, ints, floats, ipar, rel, removal_due):
+    t = ints[k, L.STEP]
+    phase = view_phase(t, ipar[L.ATTACK_WINDOW], removal_due)
+    frame = floats[k, L.FRAME_COS : L.FRAME_SIN + 1]
+    relative_view_kernel(pos[k], vel[k], alive[k], t / ipar[L.MAX_STEPS], phase, rel[k], frame)
+
+
+@numba.njit(cache=True, nogil=True)
+def advance_serial(pos, vel, alive, ints, floats, acc_in, disp_in, active, fpar, ipar, rel,
+                   applied):  # fmt: skip
+    """One step of the ``active`` flocks, one after another. Returns the status of
+    :func:`actions_finite` (nothing is changed unless it is 0)."""
+    bad = actions_finite(acc_in, disp_in, active, ipar[L.HAS_DISP] != 0)
+    if bad != 0:
+        return bad
+    n_birds = pos.shape[1]
+    work = np.empty((3, n_birds, 2))
+    budget = np.empty((3, n_birds))
+    scratch = np.empty((3, n_birds))
+    for k in range(pos.shape[0]):
+        if active[k]:
+            advance_one(k, pos, vel, alive, ints, floats, acc_in, disp_in, fpar, ipar, rel,
+                        applied, work, budget, scratch)  # fmt: skip
+        else:
+            _clear_step(k, ints, floats, applied)
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def advance_parallel(pos, vel, alive, ints, floats, acc_in, disp_in, active, fpar, ipar, rel,
+                     applied):  # fmt: skip
+    """:func:`advance_serial` on all of numba's threads (the same games, bit for bit)."""
+    bad = actions_finite(acc_in, disp_in, active, ipar[L.HAS_DISP] != 0)
+    if bad != 0:
+        return bad
+    n_birds = pos.shape[1]
+    for k in numba.prange(pos.shape[0]):
+        if active[k]:
+            work = np.empty((3, n_birds, 2))
+            budget = np.empty((3, n_birds))
+            scratch = np.empty((3, n_birds))
+            advance_one(k, pos, vel, alive, ints, floats, acc_in, disp_in, fpar, ipar, rel,
+                        applied, work, budget, scratch)  # fmt: skip
+        else:
+            _clear_step(k, ints, floats, applied)
+    return 0
+
+
+@numba.njit(cache=True, nogil=True)
+def refresh(pos, vel, alive, ints, floats, pending, idx, fpar, ipar, rel):
+    """``J``, the win at ``t = 0`` and the relative view of the flocks ``idx`` after a
+    start or a removal. Returns ``k + 1`` if flock ``k`` has a bird at zero speed."""
+    scratch = np.empty((3, pos.shape[1]))
+    for n in range(idx.shape[0]):
+        k = idx[n]
+        j_val, vm, cv, ub = state_fitness(
+            pos[k], vel[k], alive[k], fpar[L.W], fpar[L.D0], fpar[L.LAM], fpar[L.THETA], scratch
+        )
+        if not math.isfinite(j_val):
+            return k + 1
+        floats[k, L.J] = j_val
+        floats[k, L.VM] = vm
+        floats[k, L.CV] = cv
+        floats[k, L.UB] = ub
+        t = ints[k, L.STEP]
+        if not pending[k]:
+            if outcome_of(t, j_val, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI]) == L.WON:
+                ints[k, L.OUTCOME] = L.WON
+                ints[k, L.CONVERGENCE] = t - ipar[L.COUNTED_FROM]
+        if ipar[L.RELATIVE]:
+            _view(k, pos, vel, alive, ints, floats, ipar, rel, pending[k])
+    return 0

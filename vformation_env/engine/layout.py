@@ -1,0 +1,86 @@
+"""Named fields of the engine's packed arrays, and the outcome codes.
+
+The compiled step reads and writes a few packed arrays (fewer arguments to dispatch);
+every index into them is one of these names, in the kernels and in the environments
+alike (numba reads a module's integer constants as compile-time constants).
+
+=================  ========  ==========================================================
+array              shape     fields
+=================  ========  ==========================================================
+``ints``           (K, 7)    :data:`STEP` ``t``, :data:`OUTCOME` (an outcome code),
+                             :data:`CONVERGENCE` (the win's step in the counted window,
+                             -1 until won), :data:`TOTAL_COLLISIONS`,
+                             :data:`COLLISIONS` (of the last step), :data:`TERMINATED`,
+                             :data:`TRUNCATED` (flags of the last step)
+``floats``         (K, 7)    :data:`J`, :data:`VM`, :data:`CV`, :data:`UB` (the current
+                             state's fitness), :data:`REWARD` (controller, last step),
+                             :data:`FRAME_COS`, :data:`FRAME_SIN` (the relative view's
+                             heading)
+``fpar``           (10,)     the game's real constants: :data:`RHO` ... :data:`BONUS`
+``ipar``           (10,)     the game's timing and the sides' action modes:
+                             :data:`N_DISPLACED` ... :data:`HAS_DISP`
+=================  ========  ==========================================================
+"""
+
+from __future__ import annotations
+
+# ---------------------------------------------------------------- outcome codes
+#: ``ints[k, OUTCOME]``: the game goes on.
+RUNNING = 0
+#: The controller reached ``J < phi`` at a counted step.
+WON = 1
+#: The budget is spent without a win.
+LOST = 2
+#: A bird in the flock stopped dead (``J`` undefined): lost at once.
+STALLED = 3
+#: ``info["outcome"]`` by outcome code.
+OUTCOMES = ("running", "controller", "attacker", "attacker")
+
+# ---------------------------------------------------------------- ints[k, ...]
+STEP = 0
+OUTCOME = 1
+CONVERGENCE = 2
+TOTAL_COLLISIONS = 3
+COLLISIONS = 4
+TERMINATED = 5
+TRUNCATED = 6
+N_INTS = 7
+
+# ---------------------------------------------------------------- floats[k, ...]
+J = 0
+VM = 1
+CV = 2
+UB = 3
+REWARD = 4
+FRAME_COS = 5
+FRAME_SIN = 6
+N_FLOATS = 7
+
+# ---------------------------------------------------------------- fpar[...]
+RHO = 0
+V_MAX = 1  # <= 0: no speed cap
+D_MIN = 2
+W = 3
+D0 = 4
+LAM = 5
+THETA = 6
+BOUND_M = 7  # M, the largest displacement
+PHI = 8
+BONUS = 9
+N_FPAR = 10
+
+# ---------------------------------------------------------------- ipar[...]
+N_DISPLACED = 0  # R, birds displaced per attack step
+ATTACK_WINDOW = 1
+COUNTED_FROM = 2
+MAX_STEPS = 3
+CTRL_NORMALIZED = 4  # the controller's actions are normalized (an agent's)
+CTRL_ROTATED = 5  # ... and in the relative view's heading frame
+ATT_NORMALIZED = 6
+ATT_ROTATED = 7
+RELATIVE = 8  # compute the relative view after each step
+HAS_DISP = 9  # this step has displacement requests
+N_IPAR = 10
+
+# the clock of a flock at its start (STEP .. TRUNCATED)
+START_INTS = (0, RUNNING, -1, 0, 0, 0, 0)
