@@ -410,3 +410,18 @@ def test_game_steps_as_the_numpy_model(game):
         assert out.collisions == hits
         assert out.J == float(want.fitness(spec.flock).J)
         state = want
+
+
+def test_bird_velocity_at_is_onto_bound_then_capped_velocity():
+    """The planners' written-out transition equals the engine's two rule helpers, bit for bit."""
+    from vformation_env.dynamics import bird_velocity_at, capped_velocity, onto_bound
+
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        vx, vy, ax, ay = rng.normal(size=4) * rng.choice([1e-3, 1.0, 30.0])
+        rho = float(rng.choice([0.0, 0.5, 1.0, 2.0]))
+        v_max = float(rng.choice([0.0, 0.5, 2.0]))
+        speed = math.sqrt(vx * vx + vy * vy)
+        bx, by = onto_bound(ax, ay, math.sqrt(ax * ax + ay * ay), rho * speed)
+        expected = capped_velocity(vx + bx, vy + by, v_max)
+        assert bird_velocity_at(vx, vy, speed, ax, ay, rho, v_max) == expected

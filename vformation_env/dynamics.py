@@ -142,8 +142,23 @@ def bird_velocity(vx, vy, ax, ay, rho, v_max):
 @numba.njit(cache=True, nogil=True, inline="always")
 def bird_velocity_at(vx, vy, speed, ax, ay, rho, v_max):
     """:func:`bird_velocity` given ``speed = sqrt(vx * vx + vy * vy)`` (computed so)."""
-    ax, ay = onto_bound(ax, ay, math.sqrt(ax * ax + ay * ay), rho * speed)
-    return capped_velocity(vx + ax, vy + ay, v_max)
+    # The rule of onto_bound then capped_velocity, written out: the planners' lane loops
+    # call this per particle, and through the tuple-returning helpers numba stops
+    # vectorising them (an AMPC control step took 25-35% longer). The test
+    # test_bird_velocity_at_is_onto_bound_then_capped_velocity holds the two equal.
+    na = math.sqrt(ax * ax + ay * ay)
+    bound = rho * speed
+    clip = na > bound
+    s = bound / (na if clip else 1.0)
+    nvx = vx + (ax * s if clip else ax)
+    nvy = vy + (ay * s if clip else ay)
+    if v_max > 0.0:
+        sp = math.sqrt(nvx * nvx + nvy * nvy)
+        cap = sp > v_max
+        f = v_max / (sp if cap else 1.0)
+        nvx = nvx * f if cap else nvx
+        nvy = nvy * f if cap else nvy
+    return nvx, nvy
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
