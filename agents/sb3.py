@@ -57,6 +57,7 @@ from vformation_env.spaces import (
 
 __all__ = [
     "LEARNING_VIEW",
+    "LEGACY_VIEW",
     "SB3Player",
     "decode_acceleration",
     "decode_displacement",
@@ -70,8 +71,14 @@ __all__ = [
     "world_flock",
 ]
 
-#: The environment options every model of this project is trained with.
+#: The environment options every model of this project is trained with: the
+#: environments' defaults (:class:`~vformation_env.engine.EnvOptions`), which
+#: ``config.json`` records.
 LEARNING_VIEW: dict[str, str] = {"obs_mode": "relative", "action_mode": "normalized"}
+
+#: The view a ``config.json`` without ``obs_mode``/``action_mode`` means: the
+#: environments' defaults before the learning view became the default.
+LEGACY_VIEW: dict[str, str] = {"obs_mode": "full", "action_mode": "normalized"}
 
 #: Name of the training configuration saved beside ``model.zip``.
 CONFIG_NAME = "config.json"
@@ -369,7 +376,9 @@ class SB3Player:
     ------
     ValueError
         A missing file, a role, bird count, view or game kind that does not match the
-        model.
+        model. The view is ``config.json``'s ``obs_mode`` and ``action_mode``; a
+        ``config.json`` without them means the environments' old defaults
+        (:data:`LEGACY_VIEW`, the full observation), which SB3Player does not play.
 
     Examples
     --------
@@ -404,8 +413,13 @@ class SB3Player:
                 f"it cannot play the {role}"
             )
         for key, value in LEARNING_VIEW.items():
-            if config.get(key) != value:
-                raise ValueError(f"the model's {key} is {config.get(key)!r}; expected {value!r}")
+            learned = config.get(key, LEGACY_VIEW[key])
+            if learned != value:
+                where = "" if key in config else f" (config.json names no {key}: the old default)"
+                raise ValueError(
+                    f"the model learned with {key}={learned!r}{where}; SB3Player plays models "
+                    f"of the learning view, {key}={value!r}"
+                )
         n_birds = spec.flock.n_birds
         if config.get("n_birds") != n_birds:
             raise ValueError(

@@ -1,21 +1,34 @@
-"""RL throughput: PPO on the controller env next to PPO on Pendulum-v1, and s/action.
+"""RL throughput: PPO on the compiled vector env next to DummyVecEnv(8) and Pendulum-v1.
 
-Run: ``python -m benchmarks.rl [--timesteps 20480] [--n-envs 8] [--repeats 2]
+Run: ``python -m benchmarks.rl [--quick] [--vector-envs 64 256 1024] [--repeats 2]
 [--json PATH]``.
 
-Measured in the same run, interleaved (``--repeats`` rounds, the best of each kept,
-so a busy machine affects every row alike):
+Measured in the same run, interleaved (``--repeats`` rounds, the best of each row
+kept, so that a busy machine affects every row alike; the load average is printed
+before and after):
 
-* PPO training timesteps/s (SB3 ``MlpPolicy``, the project's PPO defaults:
-  ``n_steps = 2048 / n_envs``, minibatch 256, 10 epochs; one torch thread) on
-  ``vformation/RemoveBirds-v0`` through each usable SB3 vector env (``dummy``:
-  SB3's DummyVecEnv; ``sync``: Gymnasium's SyncVectorEnv through
-  :class:`train.vec_env.GymnasiumVecEnv`; ``vector``: the id's own vector env, when
-  its autoreset mode allows) next to Gymnasium's ``Pendulum-v1`` in a DummyVecEnv.
-  Target: the controller env at >= 80 % of Pendulum's rate.
-* Environment steps/s alone (random actions) for the same vector envs, and the raw
-  :class:`~vformation_env.vector_env.FlockVectorEnv` (which SB3 cannot use while it
-  autoresets in NEXT_STEP mode).
+* PPO training timesteps/s (SB3 ``MlpPolicy``, one torch thread, what
+  :func:`train.training.train` builds: :func:`train.vec_env.make_vec_env`,
+  :func:`train.config.algo_defaults` and the :class:`train.training.TimeoutBootstrap`
+  callback) on ``vformation/RemoveBirds-v0``:
+
+  - through the vector path (``vec_env="vector"``: one
+    :class:`~vformation_env.vector_env.FlockVectorEnv` in ``SAME_STEP`` mode stepping
+    ``K`` flocks per compiled call, through :class:`train.vec_env.GymnasiumVecEnv`)
+    with the vector PPO preset, for each ``K`` of ``--vector-envs``;
+  - through SB3's ``DummyVecEnv`` of 8 environments with the PPO defaults of the other
+    kinds (rollouts of 2048 steps, minibatches of 256, 10 epochs): the path of
+    ``--vec-env dummy``, what training used before the vector path;
+  - Gymnasium's ``Pendulum-v1`` in the same ``DummyVecEnv(8)`` setting.
+
+  Targets: the vector path at >= 30,000 PPO timesteps/s and at about 10 times
+  ``DummyVecEnv(8)``.
+  "per CPU-s" divides the timesteps by the process's CPU time instead of the wall
+  clock: every row runs on one thread, so it is the rate the row would reach on a core
+  of its own (on a shared machine the wall-clock rate is lower by the share of the
+  cores the other processes take).
+* Environment steps/s alone (random actions) for the same rows, and the bare
+  ``FlockVectorEnv`` of the largest ``K`` (no SB3 adapter).
 * Seconds per action: a trained :class:`agents.sb3.SB3Player` (the first
   ``results/rl/*/model.zip``, else a freshly initialised PPO policy: the cost does not
   depend on the weights) against the AMPC and MPC controllers, on the RBG (bird 2)
@@ -26,55 +39,104 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import PPO
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import vformation_env  # noqa: F401
 from agents.sb3 import SB3Player
 from train.config import TrainConfig, algo_defaults
-from train.training import train
+from train.training import TimeoutBootstrap, make_model, train
 from train.vec_env import make_vec_env
 from vformation.registry import make_player
 from vformation_env.games import Game, make_game_spec
 from vformation_env.match import observe
 
 ENV_ID = "vformation/RemoveBirds-v0"
+#: The rows' names: the baselines, then one per vector ``K``.
+PENDULUM = "Pendulum-v1, DummyVecEnv(8)"
+DUMMY = "RemoveBirds-v0, DummyVecEnv(8)"
+DUMMY_ENVS = 8
+TARGET = 30_000
 
 
-def _pendulum(n_envs: int) -> Any:
-    return VecMonitor(DummyVecEnv([lambda: gym.make("Pendulum-v1") for _ in range(n_envs)]))
+def _vector_row(k: int) -> str:
+    return f"RemoveBirds-v0, vector K={k}"
 
 
-def _venvs(n_envs: int) -> dict[str, Any]:
-    out = {"Pendulum-v1 (dummy)": lambda: _pendulum(n_envs)}
-    for kind in ("dummy", "sync", "vector"):
-        try:
-            make_vec_env(ENV_ID, {}, n_envs, kind)[0].close()
-        except ValueError:
-            continue
-        out[f"RemoveBirds-v0 ({kind})"] = lambda kind=kind: make_vec_env(ENV_ID, {}, n_envs, kind)[
-            0
-        ]
-    return out
+class Row:
+    """One benchmarked setting: how to build its ``VecEnv`` and its PPO parameters."""
+
+    def __init__(self, make: Callable[[], Any], n_envs: int, kind: str) -> None:
+        self.make = make
+        self.n_envs = n_envs
+        self.hyperparams = algo_defaults("ppo", n_envs, kind)
+
+    @property
+    def rollout(self) -> int:
+        """Timesteps per PPO rollout."""
+        return self.hyperparams["n_steps"] * self.n_envs
 
 
-def _ppo_rate(make: Any, timesteps: int, n_envs: int) -> float:
-    venv = make()
-    model = PPO("MlpPolicy", venv, seed=0, device="cpu", verbose=0, **algo_defaults("ppo", n_envs))
-    model.learn(2048)  # warm-up: first rollout, compilation, allocation
-    start = time.perf_counter()
-    model.learn(timesteps, reset_num_timesteps=False)
-    rate = timesteps / (time.perf_counter() - start)
+def _pendulum() -> Any:
+    return VecMonitor(DummyVecEnv([lambda: gym.make("Pendulum-v1") for _ in range(DUMMY_ENVS)]))
+
+
+def _rows(vector_envs: list[int]) -> dict[str, Row]:
+    rows = {
+        PENDULUM: Row(_pendulum, DUMMY_ENVS, "dummy"),
+        DUMMY: Row(lambda: make_vec_env(ENV_ID, {}, DUMMY_ENVS, "dummy")[0], DUMMY_ENVS, "dummy"),
+    }
+    for k in vector_envs:
+        rows[_vector_row(k)] = Row(
+            lambda k=k: make_vec_env(ENV_ID, {}, k, "vector")[0], k, "vector"
+        )
+    return rows
+
+
+def _ppo_rate(row: Row, timesteps: int) -> dict[str, float]:
+    """PPO timesteps/s over ``timesteps`` (whole rollouts) after one warm-up rollout,
+    with the time split between collecting and updating."""
+    venv = row.make()
+    model = make_model("ppo", venv, seed=0, **row.hyperparams)
+    spent = {"collect": 0.0, "update": 0.0}
+    collect, update = model.collect_rollouts, model.train
+
+    def timed_collect(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        out = collect(*args, **kwargs)
+        spent["collect"] += time.perf_counter() - start
+        return out
+
+    def timed_update() -> None:
+        start = time.perf_counter()
+        update()
+        spent["update"] += time.perf_counter() - start
+
+    model.collect_rollouts, model.train = timed_collect, timed_update
+    model.learn(row.rollout, callback=TimeoutBootstrap())  # warm-up: compile, allocate
+    spent.update(collect=0.0, update=0.0)
+    steps = max(1, round(timesteps / row.rollout)) * row.rollout
+    start, cpu = time.perf_counter(), time.process_time()
+    model.learn(steps, reset_num_timesteps=False, callback=TimeoutBootstrap())
+    wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu
     venv.close()
-    return rate
+    return {
+        "rate": steps / wall,
+        "cpu_rate": steps / cpu,
+        "collect_s": spent["collect"],
+        "update_s": spent["update"],
+    }
 
 
 def _step_rate(venv: Any, steps: int) -> float:
@@ -83,6 +145,7 @@ def _step_rate(venv: Any, steps: int) -> float:
     rng = np.random.default_rng(0)
     shape = (venv.num_envs, *venv.action_space.shape)
     actions = rng.uniform(-1, 1, shape).astype(np.float32)
+    venv.step(actions)
     start = time.perf_counter()
     for _ in range(steps):
         venv.step(actions)
@@ -92,7 +155,13 @@ def _step_rate(venv: Any, steps: int) -> float:
 
 
 def _raw_vector_rate(n_envs: int, steps: int) -> float:
-    venv = gym.make_vec(ENV_ID, num_envs=n_envs, obs_mode="relative", parallel=False)
+    venv = gym.make_vec(
+        ENV_ID,
+        num_envs=n_envs,
+        obs_mode="relative",
+        parallel=False,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
     venv.reset(seed=0)
     actions = np.zeros((n_envs, 14), dtype=np.float32)
     venv.step(actions)
@@ -151,51 +220,127 @@ def _action_costs(tmp: Path, quick: bool) -> tuple[str, dict[str, dict[str, floa
     return str(model), out
 
 
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"{one:.2f} {five:.2f} {fifteen:.2f} (1/5/15 min, {os.cpu_count()} cores)"
+
+
+def _measure(
+    rows: dict[str, Row], args: argparse.Namespace
+) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
+    """Interleaved rounds over the rows; the best of each kept."""
+    ppo: dict[str, dict[str, float]] = {}
+    steps: dict[str, float] = {}
+    largest = max(args.vector_envs)
+    raw_name = f"RemoveBirds-v0, FlockVectorEnv K={largest} (bare, serial)"
+    for _ in range(args.repeats):
+        for name, row in rows.items():
+            vector = name.startswith("RemoveBirds-v0, vector")
+            budget = args.vector_timesteps if vector else args.timesteps
+            got = _ppo_rate(row, budget)
+            if got["rate"] > ppo.get(name, {"rate": 0.0})["rate"]:
+                ppo[name] = got
+            n_steps = max(20, args.env_steps // row.n_envs)
+            steps[name] = max(steps.get(name, 0.0), _step_rate(row.make(), n_steps))
+        raw = _raw_vector_rate(largest, max(20, args.env_steps // largest))
+        steps[raw_name] = max(steps.get(raw_name, 0.0), raw)
+    return ppo, steps
+
+
+def _report(
+    rows: dict[str, Row], ppo: dict[str, dict[str, float]], steps: dict[str, float]
+) -> None:
+    base, today = ppo[PENDULUM]["rate"], ppo[DUMMY]["rate"]
+    head = f"{'setting':<46} {'rollout/batch/epochs':>21} {'PPO steps/s':>12} {'per CPU-s':>10} "
+    print(head + f"{'x dummy(8)':>10} {'x Pendulum':>10} {'update %':>9} {'env steps/s':>12}")
+    for name, row in rows.items():
+        hp = row.hyperparams
+        shape = f"{row.rollout}/{hp['batch_size']}/{hp.get('n_epochs', 10)}"
+        got = ppo[name]
+        share = got["update_s"] / (got["collect_s"] + got["update_s"])
+        print(
+            f"{name:<46} {shape:>21} {got['rate']:>12,.0f} {got['cpu_rate']:>10,.0f} "
+            f"{got['rate'] / today:>9.1f}x {got['rate'] / base:>9.1f}x {share:>8.0%} "
+            f"{steps[name]:>12,.0f}"
+        )
+    for name in steps.keys() - rows.keys():
+        dashes = " ".join(f"{'-':>{w}}" for w in (21, 12, 10, 10, 10, 9))
+        print(f"{name:<46} {dashes} {steps[name]:>12,.0f}")
+    vector = {k: v["rate"] for k, v in ppo.items() if k.startswith("RemoveBirds-v0, vector")}
+    best_name = max(vector, key=vector.__getitem__)
+    best = vector[best_name]
+    met = "met" if best >= TARGET else "not met"
+    cpu = ppo[best_name]["cpu_rate"]
+    print(
+        f"target >= {TARGET:,} PPO timesteps/s on the vector path: {met} ({best:,.0f}, "
+        f"{best_name}; {cpu:,.0f} per CPU-second, the rate of an idle core); "
+        f"{best / today:.1f}x DummyVecEnv(8) (target about 10x)"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.rl", description=__doc__)
-    parser.add_argument("--timesteps", type=int, default=20480, help="PPO timesteps per row")
-    parser.add_argument("--n-envs", type=int, default=8)
+    parser.add_argument(
+        "--vector-envs", type=int, nargs="+", default=[64, 256, 1024], help="K of the vector rows"
+    )
+    parser.add_argument(
+        "--vector-timesteps",
+        type=int,
+        default=131_072,
+        help="PPO timesteps per vector row (whole rollouts; 131072)",
+    )
+    parser.add_argument(
+        "--timesteps", type=int, default=20_480, help="PPO timesteps per DummyVecEnv row (20480)"
+    )
+    parser.add_argument(
+        "--env-steps", type=int, default=32_768, help="env steps per env-only row (32768)"
+    )
     parser.add_argument("--repeats", type=int, default=2, help="interleaved rounds (best kept)")
-    parser.add_argument("--quick", action="store_true", help="fewer action timings")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a short run: one round, 1 rollout per vector row, 4096 DummyVecEnv timesteps, "
+        "fewer action timings",
+    )
+    parser.add_argument("--no-actions", action="store_true", help="skip the seconds per action")
     parser.add_argument("--json", help="also write the figures here")
     args = parser.parse_args(argv)
+    if min(args.vector_envs) < 1:
+        parser.error("--vector-envs must be integers >= 1")
+    if args.quick:
+        args.repeats, args.vector_timesteps, args.timesteps = 1, 16_384, 4_096
+        args.env_steps = 8_192
     torch.set_num_threads(1)
-    makers = _venvs(args.n_envs)
-    ppo: dict[str, float] = {}
-    steps: dict[str, float] = {}
-    for _ in range(args.repeats):
-        for name, make in makers.items():
-            ppo[name] = max(ppo.get(name, 0.0), _ppo_rate(make, args.timesteps, args.n_envs))
-            steps[name] = max(steps.get(name, 0.0), _step_rate(make(), 2000))
-        raw = _raw_vector_rate(args.n_envs, 2000)
-        steps["RemoveBirds-v0 FlockVectorEnv (raw, serial)"] = max(
-            steps.get("RemoveBirds-v0 FlockVectorEnv (raw, serial)", 0.0), raw
-        )
-    base = ppo["Pendulum-v1 (dummy)"]
-    print(f"PPO training, n_envs={args.n_envs}, {args.timesteps} timesteps per row, best of "
-          f"{args.repeats}")  # fmt: skip
-    print(f"{'vector env':<44} {'PPO steps/s':>12} {'vs Pendulum':>12} {'env steps/s':>12}")
-    for name in makers:
-        print(f"{name:<44} {ppo[name]:>12.0f} {ppo[name] / base:>11.0%} {steps[name]:>12.0f}")
-    raw_name = "RemoveBirds-v0 FlockVectorEnv (raw, serial)"
-    print(f"{raw_name:<44} {'-':>12} {'-':>12} {steps[raw_name]:>12.0f}")
-    best = max(v for k, v in ppo.items() if k.startswith("RemoveBirds"))
-    verdict = "meets" if best >= 0.8 * base else "misses"
-    print(f"target: controller env >= 80% of Pendulum's PPO rate: {verdict} ({best / base:.0%})")
-    with tempfile.TemporaryDirectory() as tmp:
-        model, costs = _action_costs(Path(tmp), args.quick)
-    print(f"\nseconds per action (model {model})")
-    for case, row in costs.items():
-        cells = ", ".join(f"{k}: {v * 1e3:.3g} ms" for k, v in row.items())
-        sb3 = row["sb3 (PPO MlpPolicy)"]
-        print(f"  {case}: {cells}; AMPC/SB3 = {row['ampc (default)'] / sb3:.0f}x")
+    load_before = _load()
+    rows = _rows(args.vector_envs)
+    ppo, steps = _measure(rows, args)
+    load_after = _load()
+    print(
+        f"PPO training on {ENV_ID}, one torch thread, best of {args.repeats}; load average "
+        f"before {load_before}, after {load_after}"
+    )
+    _report(rows, ppo, steps)
+    costs: dict[str, dict[str, float]] = {}
+    model = None
+    if not args.no_actions:
+        with tempfile.TemporaryDirectory() as tmp:
+            model, costs = _action_costs(Path(tmp), args.quick)
+        print(f"\nseconds per action (model {model})")
+        for case, row in costs.items():
+            cells = ", ".join(f"{k}: {v * 1e3:.3g} ms" for k, v in row.items())
+            sb3 = row["sb3 (PPO MlpPolicy)"]
+            print(f"  {case}: {cells}; AMPC/SB3 = {row['ampc (default)'] / sb3:.0f}x")
     if args.json:
         data = {
-            "n_envs": args.n_envs,
-            "timesteps": args.timesteps,
-            "ppo_steps_per_second": ppo,
+            "load_before": load_before,
+            "load_after": load_after,
+            "repeats": args.repeats,
+            "hyperparams": {k: r.hyperparams for k, r in rows.items()},
+            "ppo": ppo,
+            "ppo_steps_per_second": {k: v["rate"] for k, v in ppo.items()},
+            "ratio_to_dummy": {k: v["rate"] / ppo[DUMMY]["rate"] for k, v in ppo.items()},
+            "ratio_to_pendulum": {k: v["rate"] / ppo[PENDULUM]["rate"] for k, v in ppo.items()},
             "env_steps_per_second": steps,
-            "ratio_to_pendulum": {k: v / base for k, v in ppo.items()},
             "seconds_per_action": costs,
             "model": model,
         }

@@ -119,9 +119,10 @@ def test_non_integer_seed_is_a_type_error_naming_seed(rdg, seed):
 
 
 def test_numpy_integer_seed_is_the_same_as_int(rdg):
-    a, _ = rdg.reset(seed=np.int64(5))
-    b, _ = rdg.reset(seed=5)
-    np.testing.assert_array_equal(a["controller"]["pos"], b["controller"]["pos"])
+    rdg.reset(seed=np.int64(5))
+    a = rdg.full_observation["pos"]
+    rdg.reset(seed=5)
+    np.testing.assert_array_equal(a, rdg.full_observation["pos"])
 
 
 # --------------------------------------------------------------------- AEC form
@@ -205,7 +206,7 @@ def test_vector_env_wrong_shape_and_nan_name_the_flock():
 
 def test_start_state_beyond_the_fitness_bound_is_refused():
     pos, vel = vf.ideal_v(B)
-    env = vf.ControllerEnv("reach")
+    env = vf.ControllerEnv("reach", obs_mode="full")
     with pytest.raises(ValueError, match=r"options\['state'\]\.vel .* MAX_MAGNITUDE"):
         env.reset(seed=0, options={"state": FlockState.from_arrays(pos, vel * 1e155)})
     obs, _ = env.reset(seed=0, options={"state": FlockState.from_arrays(pos, vel)})

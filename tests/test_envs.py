@@ -349,7 +349,7 @@ def test_controller_env_reproduces_play_match(game, params):
     )
     agent = SteerController()
     env = vf.ControllerEnv(
-        spec, RandomAttacker(spec) if needs_attacker else None, action_mode="raw"
+        spec, RandomAttacker(spec) if needs_attacker else None, action_mode="raw", obs_mode="full"
     )
     agent.reset(seed=match_seeds(11)[1])
     obs, info = env.reset(seed=11)
@@ -374,7 +374,7 @@ def test_parallel_env_driven_by_players_reproduces_play_match():
     _, s_ctrl, s_att = match_seeds(3)
     ctrl.reset(seed=s_ctrl)
     att.reset(seed=s_att)
-    env = vf.parallel_env(spec, action_mode="raw")
+    env = vf.parallel_env(spec, action_mode="raw", obs_mode="full")
     obs, _ = env.reset(seed=3)
     for pos, vel, _ in states:
         actions = {"controller": ctrl.act(obs["controller"])[0]}
@@ -392,7 +392,7 @@ def test_attacker_env_reproduces_play_match():
     record, states = _record(spec, SteerController(), RandomAttacker(spec), seed=5)
     agent = RandomAttacker(spec)
     agent.reset(seed=match_seeds(5)[2])
-    env = vf.AttackerEnv(spec, SteerController(), action_mode="raw")
+    env = vf.AttackerEnv(spec, SteerController(), action_mode="raw", obs_mode="full")
     obs, _ = env.reset(seed=5)
     for pos, vel, _ in states:
         action = agent.act(obs)[0] if obs["phase"] == PHASE_ATTACK else np.zeros((7, 2))
@@ -410,7 +410,9 @@ def test_ampc_controller_through_the_env_reproduces_play_match():
     )
     agent = make_player("controller", "ampc", spec)
     agent.reset(seed=match_seeds(2)[1])
-    env = vf.ControllerEnv(spec, make_player("attacker", "random", spec), action_mode="raw")
+    env = vf.ControllerEnv(
+        spec, make_player("attacker", "random", spec), action_mode="raw", obs_mode="full"
+    )
     obs, _ = env.reset(seed=2)
     for pos, vel, _ in states:
         obs, _, terminated, truncated, _ = env.step(agent.act(obs)[0])
@@ -437,7 +439,9 @@ def test_start_states_are_those_of_the_game_spec():
 
 
 def test_batched_transition_equals_game_step_flock_by_flock():
-    spec, options = build_game("rdg", M=0.8, R=3, rho=0.7, v_max=1.2, action_mode="raw")
+    spec, options = build_game(
+        "rdg", M=0.8, R=3, rho=0.7, v_max=1.2, action_mode="raw", obs_mode="full", reward="j"
+    )
     rng = np.random.default_rng(4)
     n = 16
     pos = rng.uniform(0, 4, (n, 7, 2))
@@ -460,7 +464,7 @@ def test_batched_transition_equals_game_step_flock_by_flock():
 
 # ------------------------------------------------------------ observations, actions
 def test_full_observation_is_the_players_observation():
-    env = vf.ControllerEnv("remove_birds", removed=(3, 5))
+    env = vf.ControllerEnv("remove_birds", removed=(3, 5), obs_mode="full")
     obs, _ = env.reset(seed=0)
     s = env.flock_state
     want = full_observation(s.pos, s.vel, s.alive, 0, PHASE_FREE)
@@ -475,7 +479,7 @@ def test_full_observation_is_the_players_observation():
 
 
 def test_removed_birds_in_observations():
-    env = vf.ControllerEnv("remove_birds", removed=(4,), action_mode="raw", m=5)
+    env = vf.ControllerEnv("remove_birds", removed=(4,), action_mode="raw", m=5, obs_mode="full")
     obs, info = env.reset(seed=1)
     start = env.flock_state
     full = vf.fitness(start.pos, start.vel, start.alive)
@@ -517,7 +521,7 @@ def test_relative_view_formula():
 
 
 def test_normalized_actions_scale_to_the_bound():
-    env = vf.ControllerEnv("remove_birds", rho=0.5)
+    env = vf.ControllerEnv("remove_birds", rho=0.5, obs_mode="full")  # Q = I
     env.reset(seed=3)
     before = env.flock_state
     speed = np.linalg.norm(before.vel, axis=1)
@@ -527,7 +531,7 @@ def test_normalized_actions_scale_to_the_bound():
     alive = before.alive
     np.testing.assert_allclose(np.linalg.norm(acc, axis=1)[alive], 0.5 * speed[alive])
     np.testing.assert_allclose(acc[alive, 0], acc[alive, 1])
-    half = vf.ControllerEnv("remove_birds", rho=0.5)
+    half = vf.ControllerEnv("remove_birds", rho=0.5, obs_mode="full")
     half.reset(seed=3)
     half.step(np.tile([0.5, 0.0], 7).astype(np.float32))
     acc = half.flock_state.vel - before.vel
@@ -548,7 +552,7 @@ def test_relative_mode_reads_actions_in_the_heading_frame():
 
 def test_attacker_normalized_displacement_is_projected():
     spec = make_game_spec("rdg", M=0.6, R=2)
-    env = vf.AttackerEnv(spec, ZeroControl())
+    env = vf.AttackerEnv(spec, ZeroControl(), obs_mode="full")  # Q = I
     env.reset(seed=0)
     before = env.flock_state
     move = np.zeros(14, dtype=np.float32)
@@ -564,7 +568,7 @@ def test_attacker_normalized_displacement_is_projected():
 
 
 def test_removal_by_scores_in_the_parallel_env():
-    env = vf.parallel_env("remove_birds", removed=None, n_remove=2)
+    env = vf.parallel_env("remove_birds", removed=None, n_remove=2, obs_mode="full", reward="j")
     obs, _ = env.reset(seed=0)
     assert obs["attacker"]["phase"] == PHASE_REMOVE
     j_before = env._batch.fit[0, 0]
@@ -590,7 +594,7 @@ def _start(seed):
 def test_attack_window_and_budget_of_the_displacement_games():
     spec = make_game_spec("rdg", M=0.5)
     attacker = PushFirstBird(spec)
-    env = vf.ControllerEnv(spec, attacker, action_mode="raw")
+    env = vf.ControllerEnv(spec, attacker, action_mode="raw", obs_mode="full")
     obs, _ = env.reset(seed=0)
     for t in range(40):
         before = env.flock_state
@@ -628,7 +632,7 @@ def test_budgets_of_reach_and_rbg():
 
 
 def test_a_v_at_the_start_ends_at_the_first_step_without_moving():
-    env = vf.ControllerEnv("remove_birds", removed=(1,), outcome_bonus=2.0)
+    env = vf.ControllerEnv("remove_birds", removed=(1,), outcome_bonus=2.0, obs_mode="full")
     obs, info = env.reset(seed=0)
     assert info["J"] < 1e-3
     obs2, reward, terminated, truncated, info = env.step(np.ones(14, np.float32))
@@ -638,7 +642,7 @@ def test_a_v_at_the_start_ends_at_the_first_step_without_moving():
 
 
 def test_rewards_telescope_to_the_change_of_j_plus_the_bonus():
-    env = vf.ControllerEnv("reach", m=15, outcome_bonus=0.5)
+    env = vf.ControllerEnv("reach", m=15, outcome_bonus=0.5, reward="j")
     _, info = env.reset(seed=4)
     j0, total = info["J"], 0.0
     truncated = terminated = False
@@ -723,9 +727,9 @@ def test_seeded_episodes_are_reproducible_opponent_included():
     for i in (0, 2, 4):
         want = children[i].generate_state(4)
         np.testing.assert_array_equal(child_seed(root, i).generate_state(4), want)
-    a = rollout(vf.ControllerEnv(spec, RandomAttacker(spec)), 9)
-    b = rollout(vf.ControllerEnv(spec, RandomAttacker(spec)), 9)
-    c = rollout(vf.ControllerEnv(spec, RandomAttacker(spec)), 10)
+    a = rollout(vf.ControllerEnv(spec, RandomAttacker(spec), obs_mode="full"), 9)
+    b = rollout(vf.ControllerEnv(spec, RandomAttacker(spec), obs_mode="full"), 9)
+    c = rollout(vf.ControllerEnv(spec, RandomAttacker(spec), obs_mode="full"), 10)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
 
@@ -756,12 +760,14 @@ def test_make_vec_uses_the_vector_entry_point(env_id):
 
 
 def test_vector_env_dynamics_equal_the_single_env():
-    envs = vf.FlockVectorEnv(3, "remove_birds", removed=(2, 6), action_mode="raw")
+    envs = vf.FlockVectorEnv(3, "remove_birds", removed=(2, 6), action_mode="raw", obs_mode="full")
     obs, _ = envs.reset(seed=1)
     rng = np.random.default_rng(0)
     singles = []
     for k in range(3):
-        single = vf.ControllerEnv("remove_birds", removed=(2, 6), action_mode="raw")
+        single = vf.ControllerEnv(
+            "remove_birds", removed=(2, 6), action_mode="raw", obs_mode="full"
+        )
         state = FlockState.from_arrays(obs["pos"][k], obs["vel"][k])
         single.reset(options={"state": state})
         singles.append(single)
@@ -775,13 +781,15 @@ def test_vector_env_dynamics_equal_the_single_env():
 
 
 def test_vector_env_builtin_attackers():
-    envs = vf.FlockVectorEnv(64, "rdg", M=0.5, R=2, action_mode="raw", parallel=False)
+    envs = vf.FlockVectorEnv(
+        64, "rdg", M=0.5, R=2, action_mode="raw", obs_mode="full", parallel=False
+    )
     obs, _ = envs.reset(seed=0)
     before_pos, before_vel = obs["pos"].copy(), obs["vel"].copy()
     obs, *_ = envs.step(np.zeros((64, 7, 2)))
     drift = np.linalg.norm(obs["pos"] - (before_pos + before_vel), axis=-1)
     assert np.all((drift > 0).sum(axis=1) == 2) and drift.max() <= 0.5 + 1e-12
-    rbg = vf.FlockVectorEnv(64, "rbg", removed=None, n_remove=2)
+    rbg = vf.FlockVectorEnv(64, "rbg", removed=None, n_remove=2, obs_mode="full")
     obs, _ = rbg.reset(seed=0)
     assert np.all(obs["alive"].sum(axis=1) == 5)
     assert len({tuple(np.flatnonzero(a == 0)) for a in obs["alive"]}) > 5
@@ -817,7 +825,7 @@ def test_batch_keeps_the_applied_displacement_of_the_last_step(parallel):
     # what a rendered frame draws: the displacement after the projection onto R birds
     # and magnitude M, exactly Game.step's, zero outside the attack window
     spec, options = build_game(
-        "rdg", M=0.8, R=2, attack_steps=2, recovery_steps=3, action_mode="raw"
+        "rdg", M=0.8, R=2, attack_steps=2, recovery_steps=3, action_mode="raw", obs_mode="full"
     )
     rng = np.random.default_rng(5)
     n = 6
@@ -855,7 +863,7 @@ def test_env_displacement_of_the_step_is_the_one_play_match_applied():
     )  # fmt: skip
     agent = SteerController()
     agent.reset(seed=match_seeds(9)[1])
-    env = vf.ControllerEnv(spec, RandomAttacker(spec), action_mode="raw")
+    env = vf.ControllerEnv(spec, RandomAttacker(spec), action_mode="raw", obs_mode="full")
     obs, _ = env.reset(seed=9)
     for want in applied:
         obs, *_ = env.step(agent.act(obs)[0])

@@ -234,7 +234,7 @@ def test_parallel_env_clips_both_agents_extreme_actions(game, obs_mode, acc, dis
 # --------------------------------------------------------------------- vector env
 @cache
 def vector_env(game: str) -> vf.FlockVectorEnv:
-    return vf.FlockVectorEnv(3, game, parallel=False, action_mode="raw")
+    return vf.FlockVectorEnv(3, game, parallel=False, action_mode="raw", obs_mode="full")
 
 
 @pytest.mark.parametrize("game", ["reach", "random_displacement"])
@@ -254,7 +254,8 @@ def test_vector_env_clips_extreme_actions(game, action, seed):
 
 
 def test_vector_env_on_threads_clips_the_largest_double():
-    envs = gym.make_vec("vformation/Reach-v0", num_envs=4)  # parallel=True: the threaded step
+    # parallel=True: the threaded step
+    envs = gym.make_vec("vformation/Reach-v0", num_envs=4, obs_mode="full")
     envs.reset(seed=0)
     envs.step(np.full((4, 2 * B), 0.9, np.float32))
     before = envs.unwrapped._batch.vel.copy()
@@ -267,7 +268,7 @@ def test_vector_env_on_threads_clips_the_largest_double():
 # --------------------------------------------------------------------- the cases
 def test_huge_raw_acceleration_is_clipped_not_zeroed():
     # 1.4e154 ** 2 overflows: the old step read the norm as inf and applied 0
-    env = vf.ControllerEnv("reach", action_mode="raw")
+    env = vf.ControllerEnv("reach", action_mode="raw", obs_mode="full")
     obs, _ = env.reset(seed=0)
     action = np.zeros((B, 2))
     action[0] = [1.4e154, 0.0]
@@ -279,7 +280,7 @@ def test_huge_raw_acceleration_is_clipped_not_zeroed():
 def test_largest_double_after_an_ordinary_step_is_no_nan():
     # the bound exceeds 1 after a speed-up, so max * bound overflowed to inf and the
     # clip made it inf * 0 = NaN: scored as an attacker win
-    env = vf.ControllerEnv("reach")
+    env = vf.ControllerEnv("reach", obs_mode="full")
     env.reset(seed=0)
     env.step(speed_up(env))
     before = env.flock_state
@@ -292,7 +293,7 @@ def test_largest_double_after_an_ordinary_step_is_no_nan():
 
 def test_huge_displacements_keep_their_order():
     # two requests beyond the largest double's norm: the longer one is displaced
-    par = vf.parallel_env("rdg", action_mode="raw", M=0.5, R=1)
+    par = vf.parallel_env("rdg", action_mode="raw", obs_mode="full", M=0.5, R=1)
     par.reset(seed=1)
     before = par.flock_state
     disp = np.zeros((B, 2))

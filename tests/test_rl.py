@@ -78,7 +78,9 @@ def test_decoded_actions_play_the_environments_game():
     """A relative/normalized env and a full/raw env fed the decoded actions stay equal."""
     spec = make_game_spec("random_displacement", M=0.75)
     learn = ControllerEnv(spec, make_player("attacker", "random", spec), obs_mode="relative")
-    raw = ControllerEnv(spec, make_player("attacker", "random", spec), action_mode="raw")
+    raw = ControllerEnv(
+        spec, make_player("attacker", "random", spec), action_mode="raw", obs_mode="full"
+    )
     obs, _ = learn.reset(seed=11)
     raw.reset(seed=11)
     rng = np.random.default_rng(1)
@@ -102,7 +104,7 @@ def test_decoded_actions_play_the_environments_game():
 def test_decoded_displacements_play_the_attackers_game():
     spec = make_game_spec("ampc_attack", M=1.0, R=2)
     learn = AttackerEnv(spec, ZeroController(spec), obs_mode="relative")
-    raw = AttackerEnv(spec, ZeroController(spec), action_mode="raw")
+    raw = AttackerEnv(spec, ZeroController(spec), action_mode="raw", obs_mode="full")
     learn.reset(seed=5)
     raw.reset(seed=5)
     rng = np.random.default_rng(2)
@@ -215,15 +217,16 @@ def test_next_step_vector_env_is_refused():
     venv = gym.make_vec("vformation/RemoveBirds-v0", num_envs=2, obs_mode="relative")
     with pytest.raises(ValueError, match="NEXT_STEP"):
         GymnasiumVecEnv(venv)
-    with pytest.raises(ValueError, match="NEXT_STEP"):
-        make_vec_env("vformation/RemoveBirds-v0", {}, 2, "vector")
-    # "auto" falls back to the in-process DummyVecEnv for such a vector environment
-    auto, kind = make_vec_env("vformation/RemoveBirds-v0", {}, 2, "auto")
-    assert kind == "dummy" and isinstance(auto.venv, DummyVecEnv) and auto.num_envs == 2
+    # make_vec_env asks the vector environment for SAME_STEP ("auto" picks it too);
+    # tests/test_vector_sb3.py checks that path state for state
+    for kind in ("vector", "auto"):
+        got, resolved = make_vec_env("vformation/RemoveBirds-v0", {}, 2, kind)
+        assert resolved == "vector" and isinstance(got.venv, GymnasiumVecEnv)
+        assert got.venv.autoreset_mode == AutoresetMode.SAME_STEP and got.num_envs == 2
 
 
 def test_log_j_reward_keeps_the_bonus_and_telescopes():
-    venv, _ = make_vec_env("vformation/RemoveBirds-v0", {"m": 15}, 1, "dummy")
+    venv, _ = make_vec_env("vformation/RemoveBirds-v0", {"m": 15, "reward": "j"}, 1, "dummy")
     shaped = LogJReward(venv, "controller", eps=1e-4)
     shaped.seed(1)
     shaped.reset()

@@ -23,7 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from train.evaluation import evaluate, learner_won
 
-__all__ = ["TqdmCallback", "WinRateCallback"]
+__all__ = ["TqdmCallback", "WallClockLimit", "WinRateCallback"]
 
 
 class WinRateCallback(BaseCallback):
@@ -158,3 +158,35 @@ class TqdmCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.bar.close()
+
+
+class WallClockLimit(BaseCallback):
+    """Stop learning once ``limit`` seconds have passed since ``learn`` started.
+
+    SB3 then ends ``learn`` as at its last timestep (the other callbacks' training-end
+    hooks run: the final evaluation of :class:`WinRateCallback`), so a run keeps what
+    it learned within the limit.
+
+    Parameters
+    ----------
+    limit : float
+        Seconds, ``> 0``.
+    """
+
+    def __init__(self, limit: float, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(limit, bool) or not isinstance(limit, int | float) or not limit > 0:
+            raise ValueError(f"limit must be a number of seconds > 0, got {limit!r}")
+        self.limit = float(limit)
+        self._start = time.perf_counter()
+        #: Whether the limit stopped the run.
+        self.stopped = False
+
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if time.perf_counter() - self._start < self.limit:
+            return True
+        self.stopped = True
+        return False

@@ -2,7 +2,9 @@
 
 * :class:`TrainConfig` — everything a single-agent run needs, validated; saved under
   ``"train"`` in ``config.json``.
-* :func:`algo_defaults` — the project's default hyper-parameters per algorithm.
+* :func:`algo_defaults` — the project's default hyper-parameters per algorithm (and
+  the PPO preset of the vector path); :func:`resolve_vec_env` and
+  :func:`default_n_envs` — what ``vec_env="auto"`` and ``n_envs=None`` become.
 * :func:`model_config` / :func:`write_config` — ``config.json`` beside ``model.zip``:
   the model's game, view and spaces, which :class:`agents.sb3.SB3Player` and
   :func:`train.vec_env.make_env` read to rebuild the model's environment, with what
@@ -28,15 +30,21 @@ import numpy as np
 
 import vformation_env
 from agents.sb3 import CONFIG_NAME, LEARNING_VIEW
-from train.flags import ALGOS, ATTACKER_IDS, CONTROLLER_IDS, REWARDS, VEC_ENVS
+from train.flags import ALGOS, ATTACKER_IDS, BUDGET_ENDS, CONTROLLER_IDS, REWARDS, VEC_ENVS
 from vformation_env.games import GameSpec
 
 __all__ = [
     "SCHEMA",
+    "VECTOR_N_ENVS",
+    "VECTOR_PPO_BATCH",
+    "VECTOR_PPO_EPOCHS",
+    "VECTOR_PPO_ROLLOUT",
     "TrainConfig",
     "algo_defaults",
+    "default_n_envs",
     "model_config",
     "refuse_saved",
+    "resolve_vec_env",
     "versions",
     "write_config",
 ]
@@ -45,13 +53,73 @@ __all__ = [
 SCHEMA = 1
 
 
-def algo_defaults(algo: str, n_envs: int) -> dict[str, Any]:
+#: ``n_envs`` of the vector path when none is given: 1,024 flocks per compiled call.
+VECTOR_N_ENVS = 1024
+
+#: PPO on the vector path (``vec_env="vector"``): steps collected per rollout (summed
+#: over the environments; ``n_steps = VECTOR_PPO_ROLLOUT // n_envs``, at least 16),
+#: the largest minibatch and the epochs. See :func:`algo_defaults`.
+VECTOR_PPO_ROLLOUT = 16_384
+VECTOR_PPO_BATCH = 4_096
+VECTOR_PPO_EPOCHS = 4
+
+
+def resolve_vec_env(env_id: str, vec_env: str) -> str:
+    """The kind :func:`train.vec_env.make_vec_env` uses for ``vec_env``: ``"auto"`` is
+    ``"vector"`` for an id with a vector entry point, else ``"dummy"``."""
+    if vec_env not in VEC_ENVS:
+        raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
+    if vec_env != "auto":
+        return vec_env
+    return "vector" if gym.spec(env_id).vector_entry_point is not None else "dummy"
+
+
+def default_n_envs(role: str, vec_env: str, algo: str = "ppo") -> int:
+    """``n_envs`` when none is given: :data:`VECTOR_N_ENVS` for PPO on the vector path,
+    else 8 for the controller and 2 for the attacker (whose environments plan). (SAC
+    takes a gradient step per vector step: a thousand environments would give it a
+    thousand transitions per step.)"""
+    if vec_env == "vector" and algo == "ppo":
+        return VECTOR_N_ENVS
+    return 8 if role == "controller" else 2
+
+
+def algo_defaults(algo: str, n_envs: int, vec_env: str = "dummy") -> dict[str, Any]:
     """The project's default hyper-parameters of ``algo`` for ``n_envs`` environments.
 
-    PPO: rollouts of about 2048 steps (``n_steps = 2048 // n_envs``, at least 16),
-    minibatches of 256, SB3's other defaults. SAC: SB3's defaults with a 200k buffer.
+    Parameters
+    ----------
+    algo : {"ppo", "sac"}
+    n_envs : int
+    vec_env : str
+        The resolved kind of vector env (:func:`resolve_vec_env`).
+
+    Returns
+    -------
+    dict
+        PPO, the vector path (``vec_env="vector"``: one compiled call steps all the
+        flocks, so samples are cheap and the learner's update is the cost): rollouts of
+        about :data:`VECTOR_PPO_ROLLOUT` steps (``n_steps = 16384 // n_envs``, at
+        least 16: 16 steps of 1,024 flocks), minibatches of at most
+        :data:`VECTOR_PPO_BATCH` (equal ones: 4 per rollout of 16,384),
+        :data:`VECTOR_PPO_EPOCHS` epochs: 16 gradient steps per rollout, the
+        large-batch, few-epochs regime of PPO on massively parallel simulators;
+        learning rate, ``gamma``, ``gae_lambda``, clipping and the ``[64, 64]``
+        networks are SB3's. ``docs/benchmarks.md`` ("RL throughput") has the
+        measurements behind it. PPO on the other kinds: rollouts of about 2048 steps
+        (``n_steps = 2048 // n_envs``, at least 16), minibatches of 256, SB3's other
+        defaults (10 epochs). SAC: SB3's defaults with a 200k buffer.
     """
     if algo == "ppo":
+        if vec_env == "vector":
+            n_steps = max(16, VECTOR_PPO_ROLLOUT // n_envs)
+            rollout = n_steps * n_envs
+            n_batches = -(-rollout // VECTOR_PPO_BATCH)  # ceil
+            return {
+                "n_steps": n_steps,
+                "batch_size": rollout // n_batches,
+                "n_epochs": VECTOR_PPO_EPOCHS,
+            }
         n_steps = max(16, 2048 // n_envs)
         return {"n_steps": n_steps, "batch_size": min(256, n_steps * n_envs)}
     if algo == "sac":
@@ -97,13 +165,16 @@ class TrainConfig:
         ``removed``, ``M``, ``R``; ``opponent`` and ``opponent_options``; flock
         constants; ``outcome_bonus``). ``obs_mode``/``action_mode`` are always the
         learning view's and may only be given with those values.
-    n_envs : int
-        Environments stepped together.
+    n_envs : int or None
+        Environments stepped together; None (default): :func:`default_n_envs` (1,024
+        for PPO on the vector path), resolved when the config is built.
     vec_env : {"auto", "dummy", "subproc", "sync", "vector"}
-        How (:func:`train.vec_env.make_vec_env`). ``"auto"``: the id's own vector environment if its
-        autoreset mode can be served to SB3, else ``"dummy"``.
+        How (:func:`train.vec_env.make_vec_env`). ``"auto"``: the id's own vector
+        environment (:class:`~vformation_env.vector_env.FlockVectorEnv`, the fast path)
+        for the ids that have one, else ``"dummy"``.
     hyperparams : dict
-        Keyword arguments of the SB3 algorithm, over :func:`algo_defaults`.
+        Keyword arguments of the SB3 algorithm, over :func:`algo_defaults` (which
+        depend on the resolved ``vec_env``: the vector path has its own PPO preset).
     policy_kwargs : dict
         SB3 ``policy_kwargs`` (e.g. ``{"net_arch": [64, 64]}``).
     eval_freq : int
@@ -124,10 +195,24 @@ class TrainConfig:
         step, so that the exploration noise of a fresh policy does not scatter the
         flock. ``(0, 1]``;
         saved in ``config.json`` and applied by :class:`agents.sb3.SB3Player`.
+    budget_end : {"terminal", "bootstrap"}
+        How the end of a game's budget reaches the learner. The environments flag it
+        as a truncation (``truncated=True``), and SB3 then adds ``gamma * V`` of the
+        last observation to the last reward. But the budget is part of the game: the
+        view holds ``t / T`` and at ``t = T`` the game is decided, so that state's
+        value is 0, and a critic that never sees ``t / T = 1`` only guesses it.
+        ``"terminal"`` (default, :class:`~train.wrappers.BudgetEndIsTerminal`): no
+        bootstrap; ``"bootstrap"``: SB3's (docs/rl.md measures both).
+    max_wall_time : float or None
+        Stop learning after this many seconds of ``learn`` (the evaluations
+        included), ``> 0``; the model is then saved and evaluated as at the end of any
+        run. ``timesteps`` stays the upper bound. None (default): no limit.
     device : str
         Torch device.
     torch_threads : int
-        ``torch.set_num_threads`` during training (small MLPs train fastest on 1).
+        ``torch.set_num_threads`` during training (small MLPs train fastest on 1; with
+        more, set ``OMP_WAIT_POLICY=passive`` in the environment, or torch's and
+        numba's OpenMP threads spin against each other: ``docs/benchmarks.md``, RL).
     """
 
     env_id: str = "vformation/RemoveBirds-v0"
@@ -135,7 +220,7 @@ class TrainConfig:
     timesteps: int = 100_000
     seed: int = 0
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    n_envs: int = 8
+    n_envs: int | None = None
     vec_env: str = "auto"
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
     policy_kwargs: Mapping[str, Any] = field(default_factory=dict)
@@ -144,6 +229,8 @@ class TrainConfig:
     reward: str = "env"
     reward_eps: float = 1e-4
     action_scale: float = 1.0
+    budget_end: str = "terminal"
+    max_wall_time: float | None = None
     device: str = "cpu"
     torch_threads: int = 1
 
@@ -154,6 +241,11 @@ class TrainConfig:
             raise ValueError(
                 f"env_id must be one of {list(CONTROLLER_IDS + ATTACKER_IDS)}, got {self.env_id!r}"
             )
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
+        if self.n_envs is None:
+            kind = resolve_vec_env(self.env_id, self.vec_env)
+            object.__setattr__(self, "n_envs", default_n_envs(self.role, kind, self.algo))
         for name, low in (
             ("timesteps", 1),
             ("n_envs", 1),
@@ -165,12 +257,19 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if self.vec_env not in VEC_ENVS:
-            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if not (isinstance(self.reward_eps, int | float) and self.reward_eps > 0):
             raise ValueError(f"reward_eps must be a number > 0, got {self.reward_eps!r}")
+        if self.budget_end not in BUDGET_ENDS:
+            raise ValueError(f"budget_end must be one of {BUDGET_ENDS}, got {self.budget_end!r}")
+        limit = self.max_wall_time
+        if limit is not None and (
+            isinstance(limit, bool) or not isinstance(limit, int | float) or not limit > 0
+        ):
+            raise ValueError(
+                f"max_wall_time must be None or a number of seconds > 0, got {limit!r}"
+            )
         scale = self.action_scale
         if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale <= 1:
             raise ValueError(f"action_scale must be in (0, 1], got {scale!r}")
@@ -195,10 +294,16 @@ class TrainConfig:
         """``"controller"`` or ``"attacker"``: the side the agent learns."""
         return "attacker" if self.env_id in ATTACKER_IDS else "controller"
 
-    def algo_kwargs(self) -> dict[str, Any]:
-        """The algorithm's keyword arguments: :func:`algo_defaults` updated by
-        :attr:`hyperparams`."""
-        return {**algo_defaults(self.algo, self.n_envs), **self.hyperparams}
+    @property
+    def resolved_vec_env(self) -> str:
+        """The kind of vector env :attr:`vec_env` stands for (:func:`resolve_vec_env`)."""
+        return resolve_vec_env(self.env_id, self.vec_env)
+
+    def algo_kwargs(self, vec_env: str | None = None) -> dict[str, Any]:
+        """The algorithm's keyword arguments: :func:`algo_defaults` (for ``vec_env``,
+        default :attr:`resolved_vec_env`) updated by :attr:`hyperparams`."""
+        kind = self.resolved_vec_env if vec_env is None else vec_env
+        return {**algo_defaults(self.algo, self.n_envs, kind), **self.hyperparams}
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form (what ``config.json`` holds under ``"train"``)."""

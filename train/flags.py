@@ -28,6 +28,8 @@ __all__ = [
 ALGOS = ("ppo", "sac")
 VEC_ENVS = ("auto", "dummy", "subproc", "sync", "vector")
 REWARDS = ("log_j", "env")
+#: How the end of a game's budget reaches the learner (:class:`train.config.TrainConfig`).
+BUDGET_ENDS = ("terminal", "bootstrap")
 CONTROLLER_IDS = (
     "vformation/Reach-v0",
     "vformation/RemoveBirds-v0",
@@ -83,15 +85,17 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
     parser.add_argument(
         "--n-envs",
         type=positive_int,
-        default=8 if role == "controller" else 2,
-        help="environments stepped together (controller 8, attacker 2)",
+        default=None,
+        help="environments stepped together (default: 1024 for PPO on the vector path, else "
+        + ("8)" if role == "controller" else "2)"),
     )
     parser.add_argument(
         "--vec-env",
         choices=VEC_ENVS,
         default="auto" if role == "controller" else "subproc",
         help="dummy, subproc (one process each), sync (Gymnasium SyncVectorEnv), vector "
-        "(the id's own vector env), auto (vector if usable, else dummy); default "
+        "(the id's own vector env: all flocks in one compiled call, with its own PPO "
+        "preset), auto (vector for the ids that have one, else dummy); default "
         + ("auto" if role == "controller" else "subproc"),
     )
     parser.add_argument(
@@ -145,9 +149,27 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         help="the environment receives action_scale * u for the model's u in [-1, 1] "
         "(e.g. 0.2: at most 20%% of the control bound per step); (0, 1], default 1",
     )
+    parser.add_argument(
+        "--budget-end",
+        choices=BUDGET_ENDS,
+        default="terminal",
+        help="the end of a game's budget as a terminal state (default: the game is "
+        "decided there, nothing is bootstrapped) or SB3's bootstrap of a truncation",
+    )
+    parser.add_argument(
+        "--max-wall-time",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop learning after this many seconds (evaluations included), then save "
+        "and evaluate as at the end; --timesteps stays the upper bound",
+    )
     parser.add_argument("--device", default="cpu", help="torch device (cpu)")
     parser.add_argument(
-        "--torch-threads", type=positive_int, default=1, help="torch threads while training (1)"
+        "--torch-threads",
+        type=positive_int,
+        default=1,
+        help="torch threads while training (1; with more, set OMP_WAIT_POLICY=passive)",
     )
     parser.add_argument("--quiet", action="store_true", help="no logger tables on stdout")
 

@@ -1,15 +1,17 @@
 """Alternating two-player training of a controller and an attacker on the PettingZoo game.
 
-The two sides of :func:`vformation_env.parallel_env` have different roles (and, in a
-removal game, different action spaces) and see the *same* observation (the game is of
-full information), so one shared policy (SuperSuit's ``pettingzoo_env_to_vec_env_v1``,
-which needs identical spaces and makes every agent a slot of one policy) could not even
-tell which side it plays. Instead the sides take turns: round ``k`` trains one side
-with SB3 in :class:`~train.vec_env.TwoPlayerVecEnv` — ``n_envs`` two-player games in
-which the other side is frozen (the last model of that side, or a scripted starter for
-the first round) — then the other side trains against the result. Each round continues the
-side's own model (``reset_num_timesteps=False``) and saves it with a ``config.json``
-that :class:`agents.sb3.SB3Player` loads.
+Each side has its own model, and the sides take turns: round ``k`` trains one side with
+SB3 in :class:`~train.vec_env.TwoPlayerVecEnv` — ``n_envs`` two-player games of one
+:class:`~vformation_env.batched_parallel_env.BatchedParallelEnv` (both sides' actions
+of all games advanced by one compiled call) in which the other side is frozen (the
+last model of that side, or a scripted starter for the first round) — then the other
+side trains against the result. Each model observes the relative view of
+:func:`vformation_env.parallel_env` without its side entries (a model plays one side
+only). Each round continues the side's own model (``reset_num_timesteps=False``) and
+saves it with a ``config.json`` that :class:`agents.sb3.SB3Player` loads. (One shared
+policy for both sides, SuperSuit's ``pettingzoo_env_to_vec_env_v1`` over the parallel
+env, which tells each agent its side, is the alternative this module does not take:
+see ``docs/multiagent.md``.)
 
 After every round the latest controller and attacker meet in ``eval_episodes`` games of
 :func:`~vformation_env.match.play_match` (:func:`train.evaluation.match_rate`: the match

@@ -6,6 +6,10 @@
 
 :func:`make_model` and :func:`torch_threads` are shared with :mod:`train.selfplay`.
 
+:class:`TimeoutBootstrap` (always the last callback of :func:`train`) does SB3's value
+bootstrap of truncated episodes in one batched call per step, which the vector path
+(:func:`train.vec_env.make_vec_env`, ``vec_env="vector"``) needs to be fast.
+
 Every model learns on the environments' learning view (``obs_mode="relative"``,
 ``action_mode="normalized"``; :data:`agents.sb3.LEARNING_VIEW`), which
 :class:`agents.sb3.SB3Player` reproduces from the full observation.
@@ -21,15 +25,17 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure, make_output_format
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from agents.sb3 import CONFIG_NAME
-from train.callbacks import TqdmCallback, WinRateCallback
+from train.callbacks import TqdmCallback, WallClockLimit, WinRateCallback
 from train.config import TrainConfig, model_config, refuse_saved, versions, write_config
 from train.flags import add_train_arguments
 from train.vec_env import env_role, make_env, make_vec_env
@@ -37,6 +43,7 @@ from train.wrappers import wrap_for_training
 
 __all__ = [
     "ALGO_CLASSES",
+    "TimeoutBootstrap",
     "config_from_args",
     "main_for",
     "make_model",
@@ -70,6 +77,63 @@ def make_model(
         policy_kwargs=dict(policy_kwargs or {}) or None,
         **algo_kwargs,
     )
+
+
+class TimeoutBootstrap(BaseCallback):
+    """SB3's value bootstrap of truncated episodes, batched: one forward pass per step.
+
+    An on-policy algorithm adds ``gamma * V(terminal_observation)`` to the reward of
+    every environment whose episode was truncated (``info["TimeLimit.truncated"]``),
+    with one value call *per environment*: with 1,024 flocks and 40-step games about
+    25 calls per step, which costs more than the compiled step itself. This callback
+    does the same addition in :meth:`_on_step` (which SB3 calls after ``env.step`` and
+    before its own loop) for all of them in one call, on the ``rewards`` array the
+    algorithm then stores, and clears their ``"TimeLimit.truncated"`` so that SB3's
+    loop skips them. Put it *last* in the callback list (the callbacks before it see
+    the flags unchanged). Off-policy algorithms (SAC), whose replay buffer reads the
+    flag, are left alone.
+    """
+
+    def __init__(self, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        #: Truncated episodes bootstrapped, and the value calls made for them.
+        self.bootstrapped = 0
+        self.calls = 0
+
+    def _init_callback(self) -> None:
+        self.active = isinstance(self.model, OnPolicyAlgorithm)
+
+    def _on_step(self) -> bool:
+        if not self.active:
+            return True
+        dones = self.locals["dones"]
+        infos = self.locals["infos"]
+        rewards = self.locals["rewards"]
+        idx = [
+            i
+            for i in np.flatnonzero(dones).tolist()
+            if infos[i].get("TimeLimit.truncated", False)
+            and infos[i].get("terminal_observation") is not None
+        ]
+        if not idx:
+            return True
+        first = infos[idx[0]]["terminal_observation"]
+        if isinstance(first, Mapping):
+            batch: Any = {
+                k: np.stack([infos[i]["terminal_observation"][k] for i in idx]) for k in first
+            }
+        else:
+            batch = np.stack([infos[i]["terminal_observation"] for i in idx])
+        policy = self.model.policy
+        obs, _ = policy.obs_to_tensor(batch)
+        with torch.no_grad():
+            values = policy.predict_values(obs).cpu().numpy().reshape(-1)
+        rewards[idx] += self.model.gamma * values.astype(rewards.dtype, copy=False)
+        for i in idx:
+            infos[i]["TimeLimit.truncated"] = False
+        self.bootstrapped += len(idx)
+        self.calls += 1
+        return True
 
 
 @contextmanager
@@ -137,9 +201,10 @@ def train(
             reward=config.reward,
             reward_eps=config.reward_eps,
             action_scale=config.action_scale,
+            budget_end=config.budget_end,
         )
         venv.seed(config.seed)
-        algo_kwargs = config.algo_kwargs()
+        algo_kwargs = config.algo_kwargs(kind)
         model = make_model(
             config.algo,
             venv,
@@ -167,6 +232,12 @@ def train(
         callbacks: list[Any] = [win]
         if progress_bar:
             callbacks.append(TqdmCallback(config.timesteps))
+        clock = None
+        if config.max_wall_time is not None:
+            clock = WallClockLimit(config.max_wall_time)
+            callbacks.append(clock)
+        if config.budget_end == "bootstrap":
+            callbacks.append(TimeoutBootstrap())  # last: it clears the flags it served
         start = time.perf_counter()
         model.learn(config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval)
         wall = time.perf_counter() - start
@@ -185,6 +256,8 @@ def train(
             policy_kwargs=dict(config.policy_kwargs),
             action_scale=config.action_scale,
             reward=config.reward,
+            budget_end=config.budget_end,
+            stopped_by_wall_clock=bool(clock is not None and clock.stopped),
             vec_env=kind,
             timesteps=int(model.num_timesteps),
             wall_time=wall,
@@ -223,6 +296,8 @@ def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
         reward=args.reward,
         reward_eps=args.reward_eps,
         action_scale=args.action_scale,
+        budget_end=args.budget_end,
+        max_wall_time=args.max_wall_time,
         device=args.device,
         torch_threads=args.torch_threads,
     )

@@ -7,10 +7,14 @@ take their opponent as an argument) and :mod:`agents` the players;
 as ``opponent`` (a registry name, ``"sb3:PATH"`` for a saved model, or a ready
 :class:`~vformation_env.players.Player`) with ``opponent_options`` passed to its
 constructor, and the environment's own keyword arguments (game parameters, flock
-constants, ``obs_mode``, ``action_mode``, ``outcome_bonus``, ``render_mode``). The
-opponent is built with the game's spec, and only when the game gives it a move (a
-remove-birds game with named birds needs no attacker player). Its randomness is
-seeded from the environment's ``reset(seed=...)``.
+constants, ``obs_mode``, ``action_mode``, ``reward``, ``outcome_bonus``,
+``render_mode``; the defaults are the learning defaults of
+:mod:`vformation_env.engine.options`). The opponent is built with the game's spec, and
+only when the game gives it a move (a remove-birds game with named birds needs no
+attacker player); it always acts on the full observation. Its randomness is seeded
+from the environment's ``reset(seed=...)``. The id factories warn when the game's
+budget is longer than the id's ``max_episode_steps`` (see
+:mod:`vformation_env.registration`).
 
 ================================  ====================================  ======================
 factory                           id                                    default opponent
@@ -34,12 +38,13 @@ presets ``"paper"``, ``"default"``, ``"reference"``).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, TypeVar
 
 from vformation.registry import make_player
 from vformation_env.engine import build_game
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import AttackerEnv, ControllerEnv
+from vformation_env.registration import warn_time_limit
 from vformation_env.spaces import attacker_action_space
 
 __all__ = [
@@ -53,6 +58,8 @@ __all__ = [
     "make_remove_birds",
 ]
 
+
+_Env = TypeVar("_Env", ControllerEnv, AttackerEnv)
 
 #: The cheaper AMPC controller of ``make_attack_ampc(fast=True)``: the ``"paper"``
 #: search (one polar swarm per horizon), ``beta = 2`` (``p = 4 B h`` particles) and
@@ -75,8 +82,16 @@ def _env_kwargs(options: Any, render_mode: str | None) -> dict[str, Any]:
         "render_mode": render_mode,
         "obs_mode": options.obs_mode,
         "action_mode": options.action_mode,
+        "reward": options.reward,
         "outcome_bonus": options.outcome_bonus,
     }
+
+
+def _for_id(env_id: str, env: _Env) -> _Env:
+    """``env``, after the warning of :func:`~vformation_env.registration.warn_time_limit`
+    if its episodes may outlast the id's ``max_episode_steps``."""
+    warn_time_limit(env_id, env.episode_steps)
+    return env
 
 
 def make_controller_env(
@@ -143,7 +158,7 @@ def make_reach(**config: Any) -> ControllerEnv:
     if config.get("opponent") is not None:
         raise ValueError("the reach game has no attacker: opponent must be None")
     config.pop("opponent", None)
-    return make_controller_env("reach", None, **config)
+    return _for_id("vformation/Reach-v0", make_controller_env("reach", None, **config))
 
 
 def make_remove_birds(
@@ -151,21 +166,24 @@ def make_remove_birds(
 ) -> ControllerEnv:
     """``vformation/RemoveBirds-v0``: RBG against a removing attacker (used only with
     ``removed=None``; the default game removes bird 2)."""
-    return make_controller_env("remove_birds", opponent, opponent_options, **config)
+    env = make_controller_env("remove_birds", opponent, opponent_options, **config)
+    return _for_id("vformation/RemoveBirds-v0", env)
 
 
 def make_random_displacement(
     opponent: Any = "random", opponent_options: Mapping[str, Any] | None = None, **config: Any
 ) -> ControllerEnv:
     """``vformation/RandomDisplacement-v0``: RDG (``M = 0.5``, ``R = 1`` by default)."""
-    return make_controller_env("random_displacement", opponent, opponent_options, **config)
+    env = make_controller_env("random_displacement", opponent, opponent_options, **config)
+    return _for_id("vformation/RandomDisplacement-v0", env)
 
 
 def make_ampc_attack(
     opponent: Any = "ampc", opponent_options: Mapping[str, Any] | None = None, **config: Any
 ) -> ControllerEnv:
     """``vformation/AMPCAttack-v0``: the AMPC game against the AMPC attacker."""
-    return make_controller_env("ampc_attack", opponent, opponent_options, **config)
+    env = make_controller_env("ampc_attack", opponent, opponent_options, **config)
+    return _for_id("vformation/AMPCAttack-v0", env)
 
 
 def make_attack_ampc(
@@ -192,4 +210,5 @@ def make_attack_ampc(
         if opponent != "ampc" or opponent_options:
             raise ValueError("fast=True chooses the controller: do not pass opponent options")
         opponent_options = FAST_CONTROLLER_OPTIONS
-    return make_attacker_env("ampc_attack", opponent, opponent_options, **config)
+    env = make_attacker_env("ampc_attack", opponent, opponent_options, **config)
+    return _for_id("vformation/AttackAMPC-v0", env)

@@ -15,6 +15,7 @@ Importing the package registers the Gymnasium ids
 ``vformation/AttackAMPC-v0`` (:mod:`vformation_env.registration`).
 """
 
+from vformation_env.batched_parallel_env import BatchedParallelEnv
 from vformation_env.collisions import closest_approach, collision_pairs, count_collisions
 from vformation_env.config import FlockConfig
 from vformation_env.dynamics import clip_acceleration, step
@@ -30,6 +31,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AttackerEnv",
+    "BatchedParallelEnv",
     "ControllerEnv",
     "FitnessTerms",
     "FlockConfig",

@@ -453,8 +453,13 @@ class Game:
         from vformation_env.engine import EnvOptions, FlockBatch  # the engine imports us
 
         self.spec = spec
+        # No agent reads a view or a reward here: the cheapest options.
         self._batch = FlockBatch(
-            spec, EnvOptions(), 1, controller_agent=False, attacker_agent=False
+            spec,
+            EnvOptions(obs_mode="full", reward="j"),
+            1,
+            controller_agent=False,
+            attacker_agent=False,
         )
         self.state: FlockState | None = None
         self.J_history: list[float] = []

@@ -9,7 +9,10 @@ The registered ids (``vformation/Reach-v0`` ...) build their opponents by name i
 
 Both are thin layers over the game's :class:`~vformation_env.games.GameSpec` and the
 compiled step of :class:`~vformation_env.engine.FlockBatch`; spaces and the learning
-view are described in :mod:`vformation_env.spaces`.
+view are described in :mod:`vformation_env.spaces`, the rewards in
+:mod:`vformation_env.engine.options`. The defaults are the learning defaults: the flat
+float32 learning view, float32 actions in ``[-1, 1]`` and rewards whose episode
+returns are of order one; a scripted opponent always acts on the full observation.
 
 Rendering (``render_mode="rgb_array"`` or ``"human"``) draws the flock with
 :class:`~vformation_env.rendering.FlockRenderer`: the birds (removed ones faded), the
@@ -225,6 +228,11 @@ class _OneSideEnv(gym.Env):
         self._done = True
         self._frames = FlockFrames(render_mode, self.game_spec)
         self._horizon: int | None = None  # the scripted controller's, for the frames
+        #: The most steps an episode takes: the budget ``T``, plus the removal step of
+        #: an attacker agent that chooses the birds (it keeps ``t = 0``).
+        self.episode_steps = spec.max_steps + int(
+            self._agent_side == "attacker" and spec.removal_by_attacker
+        )
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -349,19 +357,23 @@ class ControllerEnv(_OneSideEnv):
 
     ## Observation Space
 
-    ``obs_mode="full"`` (default): ``Dict`` with ``pos`` ``(B, 2)``, ``vel``
-    ``(B, 2)`` (float64, unbounded), ``alive`` ``MultiBinary(B)``, ``step``
-    ``Discrete(T + 1)``, ``phase`` ``Discrete(3)`` (0 removal due, 1 attack window,
-    2 free): the players' observation. ``obs_mode="relative"``: ``Box(-10, 10,
-    (5 B + 4,), float32)``, per bird ``[x, y, vx, vy, alive]`` relative to the
-    centroid in the mean-heading frame (positions / 3), then ``t / T`` and the
-    one-hot phase. Formulas: :mod:`vformation_env.spaces`.
+    ``obs_mode="relative"`` (default, the learning view): ``Box(-10, 10, (5 B + 4,),
+    float32)``, per bird ``[x, y, vx, vy, alive]`` relative to the centroid in the
+    mean-heading frame (positions / 3), then ``t / T`` and the one-hot phase.
+    ``obs_mode="full"``: ``Dict`` with ``pos`` ``(B, 2)``, ``vel`` ``(B, 2)``
+    (float64, unbounded), ``alive`` ``MultiBinary(B)``, ``step`` ``Discrete(T + 1)``,
+    ``phase`` ``Discrete(3)`` (0 removal due, 1 attack window, 2 free): the players'
+    observation. Formulas: :mod:`vformation_env.spaces`.
 
     ## Rewards
 
-    ``J(s_t) - J(s_{t+1})`` each step (the decrease of the cost), plus
-    ``outcome_bonus`` (default 1) at a win and minus it when the budget is spent. The
-    game is zero-sum: the attacker's reward is the negative.
+    ``reward="log_j"`` (default): ``c * (log(J(s_t) + 1e-4) - log(J(s_{t+1}) + 1e-4))``
+    each step with ``c = 1 / log(1e4)`` (each factor of 10 by which ``J`` falls is
+    worth 0.25), so that an episode's return is of order one; ``reward="j"``: the raw
+    decrease ``J(s_t) - J(s_{t+1})``. Either way plus ``outcome_bonus`` (default 1)
+    at a win and minus it when the budget is spent (or a bird stops dead). The game is
+    zero-sum: the attacker's reward is the negative. Formulas and measured returns:
+    :mod:`vformation_env.engine.options`.
 
     ## Starting State
 
@@ -378,7 +390,9 @@ class ControllerEnv(_OneSideEnv):
       removed), the first ``step`` ends the episode without moving the flock. Also
       terminated (a loss) if a bird stops dead.
     * Truncation: the budget is spent, ``t = m`` (40) or ``t = attack_steps +
-      recovery_steps`` (20 + 20).
+      recovery_steps`` (20 + 20). The registered ids' ``max_episode_steps`` is that
+      budget (:mod:`vformation_env.registration`); :attr:`episode_steps` is the most
+      steps an episode of this environment takes.
 
     ``info``: ``t``, ``J``, ``vm``, ``cv``, ``ub``, ``collisions`` (this step),
     ``total_collisions``, ``outcome`` (``"running"``, ``"controller"`` or
@@ -394,8 +408,9 @@ class ControllerEnv(_OneSideEnv):
     ``attacker``           Player or None   None              the scripted attacker (required
                                                               when the game gives it a move)
     ``render_mode``        str or None      None              ``"rgb_array"`` or ``"human"``
-    ``obs_mode``           str              ``"full"``        ``"full"`` or ``"relative"``
+    ``obs_mode``           str              ``"relative"``    ``"relative"`` or ``"full"``
     ``action_mode``        str              ``"normalized"``  ``"normalized"`` or ``"raw"``
+    ``reward``             str              ``"log_j"``       ``"log_j"`` or ``"j"``
     ``outcome_bonus``      float            1.0               reward at the outcome, ``>= 0``
     ``m``, ``removed``,    see the game     the paper's       game parameters
     ``M``, ``R``, ...                                         (:mod:`vformation_env.games`)
@@ -427,11 +442,13 @@ class ControllerEnv(_OneSideEnv):
     >>> import vformation_env
     >>> env = vformation_env.ControllerEnv("reach", m=10)
     >>> obs, info = env.reset(seed=0)
-    >>> sorted(obs)
-    ['alive', 'phase', 'pos', 'step', 'vel']
+    >>> obs.shape, obs.dtype
+    ((39,), dtype('float32'))
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     >>> info["t"]
     1
+    >>> sorted(vformation_env.ControllerEnv("reach", obs_mode="full").reset(seed=0)[0])
+    ['alive', 'phase', 'pos', 'step', 'vel']
     """
 
     _agent_side = "controller"
@@ -510,9 +527,11 @@ class AttackerEnv(_OneSideEnv):
 
     ## Rewards
 
-    The negative of the controller's: ``J(s_{t+1}) - J(s_t)`` per step (for the
-    removal, ``J`` after minus ``J`` before), ``+outcome_bonus`` when the controller's
-    budget is spent without a V, ``-outcome_bonus`` when the controller wins.
+    The negative of the controller's (in the ``reward`` mode, default ``"log_j"``):
+    the increase of ``J`` per step, ``c * (log(J(s_{t+1}) + 1e-4) - log(J(s_t) +
+    1e-4))`` or with ``reward="j"`` ``J(s_{t+1}) - J(s_t)`` (for the removal, from
+    ``J`` before to ``J`` after it), ``+outcome_bonus`` when the controller's budget
+    is spent without a V, ``-outcome_bonus`` when the controller wins.
 
     ## Starting State
 
@@ -522,7 +541,8 @@ class AttackerEnv(_OneSideEnv):
     ## Episode End
 
     * Termination: the controller wins (``J < phi`` at a counted step).
-    * Truncation: the controller's budget is spent.
+    * Truncation: the controller's budget is spent (plus the removal step in the
+      remove-birds game: :attr:`episode_steps`).
 
     ``info`` as :class:`ControllerEnv`.
 
@@ -542,6 +562,7 @@ class AttackerEnv(_OneSideEnv):
     ``render_mode``     str or None         None                ``"rgb_array"`` or ``"human"``
     ``obs_mode``,                                               as :class:`ControllerEnv`
     ``action_mode``,
+    ``reward``,
     ``outcome_bonus``,
     game and flock
     parameters

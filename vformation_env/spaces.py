@@ -3,8 +3,9 @@
 Two observation modes (``obs_mode``), the same for every environment and both agents
 (the games are of full information: controller and attacker see the same thing):
 
-* ``"full"`` (default): the *full observation* of :mod:`vformation_env.players`, what
-  scripted players act on. A :class:`gymnasium.spaces.Dict`:
+* ``"full"``: the *full observation* of :mod:`vformation_env.players`, what scripted
+  players act on (they always receive it, whatever the environment's ``obs_mode``). A
+  :class:`gymnasium.spaces.Dict`:
 
   =========  ===========================  =====================================
   key        space                        meaning
@@ -19,8 +20,9 @@ Two observation modes (``obs_mode``), the same for every environment and both ag
   A removed bird keeps flying with its last velocity (no player acts on it and it takes
   no part in ``J``); its ``pos``/``vel`` entries stay the true ones, ``alive`` says 0.
 
-* ``"relative"``: a flat float32 ``Box(-10, 10, (5 B + 4,))`` for learning, invariant
-  to where the flock is and where it heads. With ``F`` the birds in the flock,
+* ``"relative"`` (default, the *learning view*): a flat float32 ``Box(-10, 10,
+  (5 B + 4,))`` with finite bounds, what ``PPO("MlpPolicy", env)`` learns from,
+  invariant to where the flock is and where it heads. With ``F`` the birds in the flock,
   ``c = mean_F x_i`` (centroid), ``vbar = mean_F v_i`` and ``Q`` the rotation by
   ``-atan2(vbar_y, vbar_x)`` (the mean heading becomes the ``+x`` axis; ``Q = I`` if
   ``vbar = 0``), bird ``i`` fills entries ``5 i .. 5 i + 4``:
@@ -102,7 +104,7 @@ VEL_SCALE = 1.0
 #: Every entry of the relative view is clipped into ``[-OBS_CLIP, OBS_CLIP]``.
 OBS_CLIP = 10.0
 
-OBS_MODES = ("full", "relative")
+OBS_MODES = ("relative", "full")
 ACTION_MODES = ("normalized", "raw")
 
 

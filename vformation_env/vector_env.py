@@ -24,9 +24,22 @@ generator, so a flock's episodes are reproducible from the seed of ``reset`` (fo
 given ``num_envs``), but not the same as the single environment's with a scripted
 ``"random"`` attacker.
 
-Autoreset: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default): after a flock's
-episode ends, the next ``step`` resets it and ignores its action; that step returns
-the first observation of the new episode, reward 0 and both flags False.
+Autoreset (``autoreset_mode=``, reflected in the instance's
+``metadata["autoreset_mode"]``; see https://farama.org/Vector-Autoreset-Mode):
+
+* ``AutoresetMode.NEXT_STEP`` (the default, as for Gymnasium's own vector
+  environments and ``gymnasium.make_vec``): after a flock's episode ends, the next
+  ``step`` resets it and ignores its action; that step returns the first observation
+  of the new episode, reward 0 and both flags False.
+* ``AutoresetMode.SAME_STEP`` (what Stable-Baselines3 and most training loops
+  expect; ``gymnasium.make_vec(id, num_envs=K, autoreset_mode=AutoresetMode.SAME_STEP)``):
+  a flock whose episode ends in a ``step`` is reset inside that step. The step returns
+  its reward and flags, the *new* episode's first observation and info, and, as
+  Gymnasium's ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)`` does,
+  ``info["final_obs"]`` (an object array of ``K`` entries: the last observation of
+  each flock that finished, None elsewhere) and ``info["final_info"]`` (the batched
+  info of the finished episodes' last step), with the masks ``info["_final_obs"]``
+  and ``info["_final_info"]`` (True for the flocks that finished).
 
 Rendering: as Gymnasium's own vector environments (``SyncVectorEnv``,
 ``CartPoleVectorEnv``), ``render_mode="rgb_array"`` makes ``render()`` return one
@@ -59,8 +72,10 @@ from vformation_env.spaces import (
     full_observation_space,
     relative_observation_space,
 )
+from vformation_env.state import FlockState
 
 __all__ = [
+    "AUTORESET_MODES",
     "FlockVectorEnv",
     "make_random_displacement_vector_env",
     "make_reach_vector_env",
@@ -68,7 +83,26 @@ __all__ = [
 ]
 
 SUPPORTED_GAMES = ("reach", "remove_birds", "random_displacement")
+#: The autoreset modes :class:`FlockVectorEnv` offers.
+AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 _OUTCOMES = np.array(OUTCOMES)
+
+
+def _check_autoreset_mode(mode: Any) -> AutoresetMode:
+    """``mode`` as an :class:`AutoresetMode` of :data:`AUTORESET_MODES` (or ValueError)."""
+    allowed = [m.value for m in AUTORESET_MODES]
+    if isinstance(mode, str):
+        try:
+            mode = AutoresetMode(mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode must be one of {allowed} (or an AutoresetMode), got {mode!r}"
+            ) from None
+    if mode not in AUTORESET_MODES:
+        raise ValueError(
+            f"autoreset_mode must be AutoresetMode.NEXT_STEP or SAME_STEP ({allowed}), got {mode!r}"
+        )
+    return mode
 
 
 class FlockVectorEnv(VectorEnv):
@@ -83,6 +117,9 @@ class FlockVectorEnv(VectorEnv):
     render_mode : {None, "rgb_array", "human"}
         See the module docstring: ``render()`` returns a tuple of ``K`` frames
         (``"rgb_array"``), or shows flock 0 (``"human"``).
+    autoreset_mode : AutoresetMode or str, default AutoresetMode.NEXT_STEP
+        ``NEXT_STEP`` or ``SAME_STEP`` (or their values ``"NextStep"``, ``"SameStep"``):
+        see the module docstring.
     parallel : bool, default True
         Step the flocks on all of numba's threads (``numba.set_num_threads`` sets
         how many). On a machine whose cores are already busy (other processes, a
@@ -99,7 +136,8 @@ class FlockVectorEnv(VectorEnv):
     mode, a dict of ``(K, ...)`` arrays in the full mode. ``info`` holds ``(K,)``
     arrays ``t``, ``J``, ``vm``, ``cv``, ``ub``, ``collisions``,
     ``total_collisions``, ``convergence_step``, ``phase`` and ``outcome``, each with
-    its ``_key`` mask (all True).
+    its ``_key`` mask (all True); in ``SAME_STEP`` mode also ``final_obs`` and
+    ``final_info`` where flocks finished.
     """
 
     metadata = {
@@ -114,11 +152,14 @@ class FlockVectorEnv(VectorEnv):
         game: str | GameSpec = "reach",
         *,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         parallel: bool = True,
         **config: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         check_render_mode(render_mode)
         if "opponent" in config or "opponent_options" in config:
             raise ValueError(
@@ -203,7 +244,9 @@ class FlockVectorEnv(VectorEnv):
         return self._observations(phases), self._infos(phases)
 
     def step(self, actions: Any):
-        """Advance every flock (resetting those whose episode ended at the last step).
+        """Advance every flock and reset the finished ones (see "Autoreset" in the
+        module docstring: at the next step with ``NEXT_STEP``, inside this one with
+        ``SAME_STEP``).
 
         Parameters
         ----------
@@ -218,6 +261,12 @@ class FlockVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step()")
         acc = as_action("actions", actions, self._act_shape).reshape(self._acc_shape)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            return self._step_same(acc)
+        return self._step_next(acc)
+
+    def _step_next(self, acc: np.ndarray):
+        """NEXT_STEP: reset the flocks that ended at the last step, step the others."""
         b = self._batch
         restart = np.flatnonzero(self._autoreset)
         active = None
@@ -242,6 +291,46 @@ class FlockVectorEnv(VectorEnv):
             self._infos(phases),
         )
 
+    def _step_same(self, acc: np.ndarray):
+        """SAME_STEP: step every flock, then reset the ones that ended."""
+        b = self._batch
+        disp = self._displacements(self._all) if self._displaces else None
+        b.advance(acc, disp)
+        terminated = b.terminated
+        truncated = b.truncated
+        rewards = b.reward.copy()
+        done = terminated | truncated
+        phases = self._phases()
+        finals = None
+        if done.any():
+            idx = np.flatnonzero(done)
+            finals = (self._final_obs(phases, idx), self._infos(phases, done))
+            self._start(idx)
+            phases = self._phases()
+        if self.render_mode == "human":
+            self.render()
+        infos = self._infos(phases)
+        if finals is not None:
+            infos["final_obs"], infos["final_info"] = finals
+            infos["_final_obs"] = done
+            infos["_final_info"] = done.copy()
+        return self._observations(phases), rewards, terminated, truncated, infos
+
+    def _final_obs(self, phases: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Object array ``(K,)``: the observations of the flocks ``idx``, None elsewhere
+        (Gymnasium's layout of ``info["final_obs"]``)."""
+        out = np.full(self.num_envs, None, dtype=object)
+        b = self._batch
+        if b.relative:
+            rows = b.rel[idx]  # a fresh (n, 5 B + 4) array: the entries are its rows
+            for j, k in enumerate(idx.tolist()):  # the finished flocks only
+                out[k] = rows[j]
+            return out
+        full = self._observations(phases)
+        for k in idx.tolist():
+            out[k] = {key: value[k] for key, value in full.items()}
+        return out
+
     def _phases(self) -> np.ndarray:
         b = self._batch
         phases = np.where(b.t < self._attack_window, PHASE_ATTACK, PHASE_FREE)
@@ -260,7 +349,8 @@ class FlockVectorEnv(VectorEnv):
             "phase": phases,
         }
 
-    def _infos(self, phases: np.ndarray) -> dict[str, Any]:
+    def _infos(self, phases: np.ndarray, mask: np.ndarray | None = None) -> dict[str, Any]:
+        """The batched info, with ``mask`` (default all True) as every ``_key``."""
         b = self._batch
         info: dict[str, Any] = {
             "t": b.t.copy(),
@@ -274,10 +364,26 @@ class FlockVectorEnv(VectorEnv):
             "phase": phases.copy(),
             "outcome": _OUTCOMES[b.outcome_code],
         }
-        mask = np.ones(self.num_envs, dtype=bool)
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
         for key in list(info):
             info["_" + key] = mask
         return info
+
+    def flock_state(self, k: int) -> FlockState:
+        """The current state of flock ``k`` (an immutable copy), as
+        :attr:`~vformation_env.gym_envs.ControllerEnv.flock_state`: after a reset it
+        is the start state, which ``ControllerEnv.reset(options={"state": ...})``
+        replays."""
+        self._check_flock(k, "flock_state")
+        b = self._batch
+        return FlockState(b.pos[k], b.vel[k], b.alive[k])
+
+    def _check_flock(self, k: Any, method: str) -> None:
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k < self.num_envs:
+            raise ValueError(f"k must be a flock index in [0, {self.num_envs - 1}], got {k!r}")
+        if not self._started:
+            raise RuntimeError(f"call reset() before {method}()")
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """Draw the flocks as they are now.
@@ -298,15 +404,15 @@ class FlockVectorEnv(VectorEnv):
 
     def render_flock(self, k: int) -> np.ndarray:
         """The frame of flock ``k`` alone, ``(480, 640, 3)`` uint8, whatever ``render_mode``."""
-        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k < self.num_envs:
-            raise ValueError(f"k must be a flock index in [0, {self.num_envs - 1}], got {k!r}")
-        if not self._started:
-            raise RuntimeError("call reset() before render_flock()")
+        self._check_flock(k, "render_flock")
         return self._frames.frame(self._batch, int(k))
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the window of ``render_mode="human"``, if one is open."""
-        self._frames.close()
+        # Gymnasium < 1.3 closes from ``__del__``, also after a refused ``__init__``.
+        frames = getattr(self, "_frames", None)
+        if frames is not None:
+            frames.close()
 
 
 def make_reach_vector_env(num_envs: int = 1, **config: Any) -> FlockVectorEnv:

@@ -8,11 +8,16 @@ game is the spec's declaration (:class:`~vformation_env.games.GameSpec`: the rem
 ``t = 0`` and who makes it, the attack window and its budget ``R, M``, the counted
 window and the step budget).
 
-Rewards (controller; the attacker receives the negative): ``J(s_t) - J(s_{t+1})`` per
-step, plus ``outcome_bonus`` when the controller wins and minus it when the budget is
-spent without a win. A bird that stops dead can never move again (its control bound
-is 0) and ``J`` is undefined: the game is then lost at once (``terminated``, reward
-``-outcome_bonus``, outcome ``"attacker"``).
+Rewards (controller; the attacker receives the negative), by the options' ``reward``
+(:mod:`vformation_env.engine.options`): the change of ``J`` per step,
+``LOG_J_SCALE * (log(J(s_t) + LOG_J_EPS) - log(J(s_{t+1}) + LOG_J_EPS))`` (``"log_j"``,
+the default) or ``J(s_t) - J(s_{t+1})`` (``"j"``), plus ``outcome_bonus`` when the
+controller wins and minus it when the budget is spent without a win. A bird that
+stops dead can never move again (its control bound is 0) and ``J`` is undefined: the
+game is then lost at once (``terminated``, reward ``-outcome_bonus``, outcome
+``"attacker"``). The compiled step and :meth:`FlockBatch.remove` both compute it with
+:func:`vformation_env.engine.reward.change_reward`, so every consumer of
+:attr:`FlockBatch.reward` gets the options' reward.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from numpy.typing import NDArray
 from vformation_env.engine import layout as L
 from vformation_env.engine.kernel import advance_parallel, advance_serial, refresh
 from vformation_env.engine.options import EnvOptions
+from vformation_env.engine.reward import j_reward, log_scale
 from vformation_env.fitness import MAX_MAGNITUDE
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
 from vformation_env.spaces import relative_observation_size
@@ -87,7 +93,8 @@ class FlockBatch:
     pending : bool ndarray, shape ``(K,)``
         The attacker's removal is due (RBG without named birds).
     reward, hits : ndarray, shape ``(K,)``
-        Controller reward and collisions of the last step.
+        Controller reward (in the options' ``reward`` mode) and collisions of the last
+        step.
     disp : ndarray, shape ``(K, B, 2)``
         The displacements the last step applied, after the projection onto ``R``
         birds and magnitude ``M`` (world frame; zeros outside the attack window and
@@ -157,6 +164,7 @@ class FlockBatch:
         self.fpar[L.BOUND_M] = spec.displacement_bound
         self.fpar[L.PHI] = f.phi
         self.fpar[L.BONUS] = options.outcome_bonus
+        self.fpar[L.LOG_SCALE] = log_scale(options.reward)
         self.ipar = np.zeros(L.N_IPAR, dtype=np.int64)
         self.ipar[L.N_DISPLACED] = spec.displaced_per_step
         self.ipar[L.ATTACK_WINDOW] = spec.attack_window
@@ -243,8 +251,9 @@ class FlockBatch:
     def remove(self, k: int, birds: NDArray[np.int64]) -> float:
         """The attacker's one-shot removal in flock ``k`` (0-based bird indices).
 
-        Returns the controller's reward of the removal, ``J`` before minus ``J`` after
-        (plus the bonus if what is left is already a V).
+        Returns the controller's reward of the removal in the options' ``reward`` mode:
+        the change from ``J`` before to ``J`` after (plus the bonus if what is left is
+        already a V).
         """
         if not self.pending[k]:
             raise RuntimeError(
@@ -257,12 +266,12 @@ class FlockBatch:
                 f"the removal must name exactly R = {n_remove} distinct birds in "
                 f"[0, {self.n_birds - 1}], got {birds.tolist()}"
             )
-        j_before = self.J[k]
+        j_before = self.J[k : k + 1].copy()
         self.alive[k, birds] = False
         self.disp[k] = 0.0
         self.pending[k] = False
         self._refresh(np.array([k]))
-        reward = j_before - self.J[k]
+        reward = j_reward(self.options.reward, j_before, self.J[k : k + 1])[0]
         if self.ints[k, L.OUTCOME] == L.WON:
             reward += self.options.outcome_bonus
         return float(reward)

@@ -28,6 +28,7 @@ from vformation_env.attack_budget import project_onto_budget
 from vformation_env.collisions import count_flock_collisions
 from vformation_env.dynamics import bird_transition
 from vformation_env.engine import layout as L
+from vformation_env.engine.reward import change_reward
 from vformation_env.fitness import state_fitness
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
 from vformation_env.spaces import decode_acceleration, decode_displacement, relative_view_kernel
@@ -148,7 +149,7 @@ def score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch):
         floats[k, L.REWARD] = -bonus
         ints[k, L.TERMINATED] = 1
         return
-    r = j_old - j_new
+    r = change_reward(fpar[L.LOG_SCALE], j_old, j_new)
     if outcome == L.WON:
         ints[k, L.OUTCOME] = L.WON
         ints[k, L.CONVERGENCE] = t - ipar[L.COUNTED_FROM]

@@ -16,7 +16,7 @@ array              shape     fields
                              state's fitness), :data:`REWARD` (controller, last step),
                              :data:`FRAME_COS`, :data:`FRAME_SIN` (the relative view's
                              heading)
-``fpar``           (10,)     the game's real constants: :data:`RHO` ... :data:`BONUS`
+``fpar``           (11,)     the game's real constants: :data:`RHO` ... :data:`LOG_SCALE`
 ``ipar``           (10,)     the game's timing and the sides' action modes:
                              :data:`N_DISPLACED` ... :data:`HAS_DISP`
 =================  ========  ==========================================================
@@ -67,7 +67,8 @@ THETA = 6
 BOUND_M = 7  # M, the largest displacement
 PHI = 8
 BONUS = 9
-N_FPAR = 10
+LOG_SCALE = 10  # the reward mode: LOG_J_SCALE for "log_j", 0 for "j"
+N_FPAR = 11
 
 # ---------------------------------------------------------------- ipar[...]
 N_DISPLACED = 0  # R, birds displaced per attack step
