@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from train.flags import _json_object
 from vformation.argtypes import nonnegative_int, positive_int
 from vformation_env.parallel_env import ATTACKER, CONTROLLER, parallel_env
 
@@ -489,16 +490,6 @@ def _versions() -> dict[str, str]:
         "numpy": np.__version__,
         "vformation_env": vformation_env.__version__,
     }
-
-
-def _json_object(text: str) -> dict[str, Any]:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not JSON: {err}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError("must be a JSON object, e.g. '{\"M\": 1.0}'")
-    return value
 
 
 def _hidden(text: str) -> list[int]:

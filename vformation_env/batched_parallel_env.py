@@ -99,7 +99,6 @@ from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 from vformation_env.engine import OUTCOMES, FlockBatch, as_action, build_game, draw_start_states
-from vformation_env.engine.layout import CONVERGENCE, CV, UB, VM
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import FlockFrames
 from vformation_env.parallel_env import (
@@ -419,18 +418,7 @@ class BatchedParallelEnv:
     def _info(self, phases: NDArray[np.int64]) -> dict[str, Any]:
         """The batched info of the games as they are (fresh arrays, ``_key`` masks)."""
         b = self._batch
-        info: dict[str, Any] = {
-            "t": b.t.copy(),
-            "J": b.J.copy(),
-            "vm": b.floats[:, VM].copy(),
-            "cv": b.floats[:, CV].copy(),
-            "ub": b.floats[:, UB].copy(),
-            "collisions": b.hits.copy(),
-            "total_collisions": b.total_collisions.copy(),
-            "outcome": _OUTCOMES[b.outcome_code],
-            "convergence_step": b.ints[:, CONVERGENCE].copy(),
-            "phase": phases.copy(),
-        }
+        info: dict[str, Any] = b.infos(phases)
         mask = np.ones(self.num_envs, dtype=bool)
         for key in list(info):
             info["_" + key] = mask

@@ -62,7 +62,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from vformation_env.engine import OUTCOMES, FlockBatch, as_action, build_game, draw_start_states
-from vformation_env.engine.layout import CONVERGENCE, CV, UB, VM
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import FlockFrames, check_render_mode
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
@@ -352,18 +351,7 @@ class FlockVectorEnv(VectorEnv):
     def _infos(self, phases: np.ndarray, mask: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info, with ``mask`` (default all True) as every ``_key``."""
         b = self._batch
-        info: dict[str, Any] = {
-            "t": b.t.copy(),
-            "J": b.J.copy(),
-            "vm": b.floats[:, VM].copy(),
-            "cv": b.floats[:, CV].copy(),
-            "ub": b.floats[:, UB].copy(),
-            "collisions": b.hits.copy(),
-            "total_collisions": b.total_collisions.copy(),
-            "convergence_step": b.ints[:, CONVERGENCE].copy(),
-            "phase": phases.copy(),
-            "outcome": _OUTCOMES[b.outcome_code],
-        }
+        info: dict[str, Any] = b.infos(phases)
         if mask is None:
             mask = np.ones(self.num_envs, dtype=bool)
         for key in list(info):

@@ -41,6 +41,8 @@ if TYPE_CHECKING:
 
 __all__ = ["FIRST", "FlockBatch", "child_seed"]
 
+_OUTCOME_NAMES = np.array(L.OUTCOMES)
+
 OUTCOMES = L.OUTCOMES
 
 #: ``FlockBatch.start(FIRST, ...)``: start flock 0 (the single-flock environments).
@@ -338,6 +340,24 @@ class FlockBatch:
                 f"{int(bad[0])}); actions must be finite (huge finite values are "
                 "clipped onto the bound)"
             )
+
+    def infos(self, phases: NDArray[np.int64]) -> dict[str, NDArray]:
+        """The flocks' info arrays as they are now, ``(K,)`` each and fresh: ``t``,
+        ``J``, ``vm``, ``cv``, ``ub``, ``collisions`` (of the last step),
+        ``total_collisions``, ``convergence_step``, ``phase`` (given) and ``outcome``
+        (the outcome names)."""
+        return {
+            "t": self.t.copy(),
+            "J": self.J.copy(),
+            "vm": self.floats[:, L.VM].copy(),
+            "cv": self.floats[:, L.CV].copy(),
+            "ub": self.floats[:, L.UB].copy(),
+            "collisions": self.hits.copy(),
+            "total_collisions": self.total_collisions.copy(),
+            "convergence_step": self.ints[:, L.CONVERGENCE].copy(),
+            "phase": phases.copy(),
+            "outcome": _OUTCOME_NAMES[self.outcome_code],
+        }
 
     @property
     def terminated(self) -> NDArray[np.bool_]:
