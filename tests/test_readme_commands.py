@@ -48,7 +48,7 @@ def readme_commands(text: str) -> list[str]:
     block = re.search(r"^```[^\n]*\n(.*?)^```", section.group(1), re.M | re.S)
     assert block, "the '## The command line' section has no ``` block"
     joined = re.sub(r"\\\n", " ", block.group(1))
-    commands = [" ".join(shlex.split(line, comments=True)) for line in joined.splitlines()]
+    commands = [shlex.join(shlex.split(line, comments=True)) for line in joined.splitlines()]
     commands = [c for c in commands if c]
     assert commands and all(c.startswith("vformation ") for c in commands), commands
     return commands

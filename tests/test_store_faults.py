@@ -28,6 +28,7 @@ from vformation.smc import (
     user_store_path,
 )
 from vformation.smc import executors as executors_module
+from vformation.smc.schema import SCHEMA_VERSION
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -106,7 +107,7 @@ def test_concurrent_creation_of_one_store_never_fails(tmp_path):
     assert not failures, failures[:3]
     for k in range(trials):
         with Store(tmp_path / f"s{k}.sqlite") as store:
-            assert len(store.configs()) == 1 and store.meta["schema_version"] == "1"
+            assert len(store.configs()) == 1 and store.meta["schema_version"] == str(SCHEMA_VERSION)
     assert not list(tmp_path.glob(".*creating*"))  # no temporary file left behind
 
 

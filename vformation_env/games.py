@@ -132,6 +132,17 @@ class GameSpec:
         place every consumer (match loop, environments, spaces, experiments) asks."""
         return self.removes_birds and self.removed is None
 
+    @property
+    def default_property(self) -> str:
+        """The game's outcome as a bounded temporal property of its trace.
+
+        ``F[counted_from, max_steps] J < phi``: the paper's reachability, "``J < phi``
+        at some counted step". Evaluated on a played game's trace
+        (:mod:`vformation_env.trace`) with :mod:`vformation.smc.properties` it gives the
+        game's ``won``; ``vformation smc --property`` replaces it by another formula.
+        """
+        return f"F[{self.counted_from},{self.max_steps}] J < {self.flock.phi!r}"
+
     def initial_state(self, rng: Seed = None) -> FlockState:
         """Draw the start state (before any removal)."""
         gen = as_generator(rng)

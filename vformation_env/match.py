@@ -3,20 +3,23 @@
 :func:`play_match` takes the game (a :class:`~vformation_env.games.GameSpec`) and the
 players as arguments; it imports no player. Seeding: one seed gives three independent
 streams (start state, controller, attacker) through :class:`numpy.random.SeedSequence`,
-so a game is reproducible whoever plays it.
+so a game is reproducible whoever plays it. Every game records its per-step signals
+(:class:`~vformation_env.trace.GameTrace`, :attr:`GameRecord.trace`).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from vformation_env.games import Game, GameSpec, StepOutcome
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE, Player, observation
+from vformation_env.trace import GameTrace
 
 __all__ = ["GameRecord", "observe", "play_match", "match_seeds"]
 
@@ -49,6 +52,9 @@ class GameRecord:
         Horizon of each applied step (when reported).
     removed : list of int
         Birds removed (0-based indices) in RBG.
+    trace : GameTrace or None
+        The per-step signals at ``t = 0 .. steps`` (:mod:`vformation_env.trace`);
+        :func:`play_match` always fills it.
     """
 
     won: bool
@@ -61,10 +67,13 @@ class GameRecord:
     J: list[float] = field(default_factory=list)
     horizons: list[int] = field(default_factory=list)
     removed: list[int] = field(default_factory=list)
+    trace: GameTrace | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-JSON form."""
-        return asdict(self)
+        """Plain-JSON form (the trace as ``{signal: list}``, NaN as ``None``)."""
+        out = asdict(replace(self, trace=None))
+        out["trace"] = None if self.trace is None else self.trace.to_json()
+        return out
 
 
 def observe(game: Game) -> dict[str, Any]:
@@ -133,6 +142,15 @@ def play_match(
     elif spec.removed is not None:
         removed = (np.asarray(spec.removed) - 1).tolist()
     horizons: list[int] = []
+    s0 = game.state
+    assert s0 is not None
+    f0 = s0.fitness(spec.flock)
+    # The trace's rows, gathered as references and turned into arrays once at the end.
+    states = [s0]
+    fit = [(game.J_history[0], float(f0.vm), float(f0.cv), float(f0.ub))]
+    moved = [np.zeros_like(s0.pos)]
+    hits = [0]
+    step_horizon = [math.nan]
     while not game.done:
         obs = observe(game)
         acc, c_info = controller.act(obs)
@@ -142,9 +160,23 @@ def play_match(
         outcome = game.step(acc, disp)
         if "horizon" in c_info:
             horizons.append(int(c_info["horizon"]))
+        states.append(outcome.state)
+        fit.append((outcome.J, outcome.vm, outcome.cv, outcome.ub))
+        moved.append(outcome.displacement)
+        hits.append(outcome.collisions)
+        step_horizon.append(float(c_info["horizon"]) if "horizon" in c_info else math.nan)
         if on_step is not None:
             on_step(outcome, c_info, a_info)
     assert game.state is not None
+    trace = GameTrace.from_states(
+        np.stack([st.pos for st in states]),
+        np.stack([st.vel for st in states]),
+        np.stack([st.alive for st in states]),
+        fit,
+        np.stack(moved),
+        hits,
+        step_horizon,
+    )
     return GameRecord(
         won=game.won,
         convergence_step=game.convergence_step,
@@ -156,4 +188,5 @@ def play_match(
         J=list(game.J_history),
         horizons=horizons,
         removed=removed,
+        trace=trace,
     )

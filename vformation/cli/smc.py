@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from vformation.argtypes import positive_int
 from vformation.experiments import PAPER_DELTA, PAPER_RUNS, run_experiment
-from vformation.smc import SPRT, additive_sample_size, config_id, rate_percent
+from vformation.smc import (
+    SPRT,
+    TRACE_SIGNALS,
+    Formula,
+    PropertyError,
+    additive_sample_size,
+    config_id,
+    parse,
+    rate_percent,
+)
 
 from .common import db_text, describe, fmt, print_json, run_store, unit_interval
 from .flags import (
@@ -19,6 +29,14 @@ from .flags import (
 )
 
 __all__ = ["add_smc_command"]
+
+
+def property_formula(text: str) -> Formula:
+    """``--property``: a bounded temporal formula over the trace signals (docs/smc.md)."""
+    try:
+        return parse(text, TRACE_SIGNALS)
+    except PropertyError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _smc(args: argparse.Namespace) -> int:
@@ -36,13 +54,21 @@ def _smc(args: argparse.Namespace) -> int:
     if args.sprt is not None:
         sequential = SPRT(args.sprt, args.indiff, args.sprt_alpha, args.sprt_beta)
     options = run_options(args, sequential)
-    exp.build()  # bad player options fail here, before any worker starts
+    spec, _, _ = exp.build()  # bad player options fail here, before any worker starts
+    formula = args.property
+    if formula is not None and formula.horizon > spec.max_steps:
+        print(
+            f"note: the property looks up to step {formula.horizon}, but a game lasts at "
+            f"most {spec.max_steps} steps: its windows are cut at the end of each game's "
+            "trace (docs/smc.md, 'Properties over traces')",
+            file=sys.stderr,
+        )
     config = exp.to_config()
     with run_store(args) as store:
         cid = config_id(config)
         before = len(store.done_indices(cid, args.seed)) if cid in store.configs() else 0
         start = time.perf_counter()
-        summary = run_experiment(exp, n_runs, args.seed, store, options=options)
+        summary = run_experiment(exp, n_runs, args.seed, store, options=options, property=formula)
         elapsed = time.perf_counter() - start
         new = len(store.done_indices(cid, args.seed)) - before
     rate = new / elapsed if new and elapsed > 0 else None
@@ -50,6 +76,8 @@ def _smc(args: argparse.Namespace) -> int:
         **summary.to_dict(),
         "ci_low": summary.clopper_pearson[0],
         "ci_high": summary.clopper_pearson[1],
+        "property": spec.default_property if formula is None else str(formula),
+        "property_is_default": formula is None,
         "n_runs": n_runs,
         "n_runs_from": how,
         "master_seed": args.seed,
@@ -76,16 +104,19 @@ def _smc(args: argparse.Namespace) -> int:
         return 0
     s = summary
     lo, hi = s.clopper_pearson
+    over = "wins" if formula is None else "satisfying games that were won"
     print(describe(exp))
     print(f"config {s.config_id[:12]}, master seed {args.seed}, db {db_text(args)}")
+    judged = f"{spec.default_property} (the game's outcome)" if formula is None else str(formula)
     lines = [
+        ("property", judged),
         ("runs", f"{s.runs} of {n_runs} ({how}); {new} new games played, the rest from the db"),
-        ("wins", f"{s.wins}"),
+        ("wins" if formula is None else "satisfied", f"{s.wins}"),
         ("success rate", f"{s.success_rate:.4f} ({rate_percent(s.success_rate, 2)}%)"),
         ("Hoeffding", f"+-{s.hoeffding_half_width:.4f} (delta = {s.delta:g})"),
         ("Clopper-Pearson", f"[{lo:.4f}, {hi:.4f}] ({100 * (1 - s.alpha):g}%)"),
-        ("mean duration", f"{fmt(s.mean_duration)} steps (over wins)"),
-        ("mean horizon", f"{fmt(s.mean_horizon)} (over wins)"),
+        ("mean duration", f"{fmt(s.mean_duration)} steps (over {over})"),
+        ("mean horizon", f"{fmt(s.mean_horizon)} (over {over})"),
         ("collisions", f"{s.collisions}"),
         ("wall time", f"{elapsed:.1f} s, {fmt(rate, '.3f')} games/s; "
          f"{s.mean_wall_time:.3f} s per game"),
@@ -111,11 +142,17 @@ def add_smc_command(subparsers: argparse._SubParsersAction) -> None:
         "SeedSequence([seed, i])), storing each finished game in the SQLite --db, and "
         "print the success rate with its Hoeffding half-width and exact Clopper-Pearson "
         "interval, and the mean convergence duration and horizon over the won games. "
-        "Running the same command again resumes a stopped run; a larger --runs extends it.",
+        "A game succeeds when the controller wins (the game's default property, "
+        "F[counted window] J < phi), or, with --property, when its trace satisfies the "
+        "formula; stored games are judged on their stored traces without playing them "
+        "again. Running the same command again resumes a stopped run; a larger --runs "
+        "extends it.",
         epilog="examples:\n"
         "  vformation smc --game rbg --remove 4 --runs 100\n"
         "  vformation smc --game rbg --remove 3 --eps 0.1 --delta 0.01   # N = 2120\n"
         "  vformation smc --game rdg --M 1.0 --sprt 0.9 --indiff 0.05 --json\n"
+        "  vformation smc --game rdg --M 0.5 --runs 200 --property 'G[0,40] mindist >= 1'\n"
+        "  vformation smc --game rbg --remove 2 --property 'count[0,40](J >= 1e-3) <= 20'\n"
         "  vformation smc --game ampc --M 0.5 --runs 500 --executor ray --address auto\n"
         "  vformation smc --game rbg --remove 2,4 --m 30 --runs 2000 --db results/t2.sqlite",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -153,5 +190,15 @@ def add_smc_command(subparsers: argparse._SubParsersAction) -> None:
     )
     n.add_argument("--sprt-alpha", type=unit_interval, default=0.05, help="SPRT type I error")
     n.add_argument("--sprt-beta", type=unit_interval, default=0.05, help="SPRT type II error")
+    p = parser.add_argument_group("property (docs/smc.md, 'Properties over traces')")
+    p.add_argument(
+        "--property",
+        metavar="FORMULA",
+        type=property_formula,
+        help="judge each game by this bounded temporal formula over its trace instead of "
+        "by the win, e.g. 'G[0,40] mindist >= 1 and F[20,40] J < 1e-3'; operators F[a,b], "
+        "G[a,b], U[a,b], and/or/not/->, count/sum/min/max/mean[a,b](...), abs/min/max; "
+        f"signals {', '.join(TRACE_SIGNALS)}",
+    )
     add_run_arguments(parser)
     parser.set_defaults(handler=_smc)

@@ -14,7 +14,15 @@ from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any
 
-from vformation.smc import RunOptions, RunRecord, Store, Summary, game_seed_sequence, run_smc
+from vformation.smc import (
+    Formula,
+    RunOptions,
+    RunRecord,
+    Store,
+    Summary,
+    game_seed_sequence,
+    run_smc,
+)
 from vformation.smc.records import canonical_json
 from vformation_env.games import GameSpec
 from vformation_env.match import GameRecord, play_match
@@ -57,7 +65,7 @@ def record_from_game(game: GameRecord, game_index: int, master_seed: int) -> Run
     step), ``J0`` (``J`` at ``t = 0``, after a removal), ``J_min`` (the lowest ``J`` of
     the game) and ``n_J`` (the length of the ``J`` trajectory, ``steps + 1``).
     Everything in it is a function of the seed (no timings), so a replayed game gives an
-    equal record.
+    equal record. ``trace`` is the game's :class:`~vformation_env.trace.GameTrace`.
     """
     j = [float(x) for x in game.J]
     return RunRecord(
@@ -77,6 +85,7 @@ def record_from_game(game: GameRecord, game_index: int, master_seed: int) -> Run
             "J_min": _finite_or_none(min(j)) if j else None,
             "n_J": len(j),
         },
+        trace=game.trace,
     )
 
 
@@ -118,11 +127,14 @@ def run_experiment(
     *,
     options: RunOptions | None = None,
     label: str | None = None,
+    property: Formula | None = None,
 ) -> Summary:
     """:func:`~vformation.smc.run_smc` of :func:`play_experiment` on ``experiment``.
 
     The config is :meth:`Experiment.to_config` and the label (default) the experiment's;
-    ``store`` and ``options`` (a :class:`~vformation.smc.RunOptions`) are passed on.
+    ``store``, ``options`` (a :class:`~vformation.smc.RunOptions`) and ``property`` (a
+    :class:`~vformation.smc.Formula` that judges the games instead of their ``won``)
+    are passed on.
 
     Examples
     --------
@@ -136,4 +148,5 @@ def run_experiment(
     return run_smc(
         play_experiment, experiment.to_config(), n_runs, master_seed, store,
         label=experiment.label if label is None else label, options=options,
+        property=property,
     )  # fmt: skip

@@ -4,15 +4,19 @@ Game-agnostic: a game is any picklable ``play(config, game_index, master_seed) -
 RunRecord`` (see :mod:`vformation.smc.runner`).
 
 - :mod:`vformation.smc.stats` — sample sizes, Hoeffding, Clopper-Pearson, Wilson, SPRT.
-- :mod:`vformation.smc.records` — :class:`RunRecord`, one game's outcome, and
-  :func:`config_id`, a configuration's identity.
+- :mod:`vformation.smc.records` — :class:`RunRecord`, one game's outcome (with its
+  :class:`~vformation_env.trace.GameTrace`, re-exported here), and :func:`config_id`, a
+  configuration's identity.
 - :mod:`vformation.smc.schema` — the store's file format (schema documented there): how
   a store file is created, and checked before it is used.
 - :mod:`vformation.smc.store` — :class:`Store`, the SQLite store of finished games:
-  configurations, runs, resume by key, read-only sources.
+  configurations, runs and their traces, resume by key, read-only sources.
 - :mod:`vformation.smc.errors` — :class:`StoreError`, and SQLite's failures in words.
 - :mod:`vformation.smc.locations` — where stores live (:func:`open_store`: the user
   store, with the committed store of a checkout as a read-only source).
+- :mod:`vformation.smc.properties` — bounded temporal properties over a game's trace
+  (:func:`parse`, :class:`Formula`, :class:`PropertyError`), which :func:`run_smc`
+  can judge games by.
 - :mod:`vformation.smc.runner` — :func:`run_smc` and :func:`summarize`.
 - :mod:`vformation.smc.executors` — where the games are played: this process, a process
   pool (dead workers replaced) or Ray.
@@ -23,10 +27,13 @@ RunRecord`` (see :mod:`vformation.smc.runner`).
   executor, progress, a sequential test) and summarised (``delta``, ``alpha``).
 """
 
+from vformation_env.trace import TRACE_SIGNALS, GameTrace
+
 from .errors import StoreError
 from .executors import MAX_POOL_RESTARTS, WorkersLost
 from .locations import committed_store_path, open_store, user_store_path
 from .options import RunOptions
+from .properties import Formula, PropertyError, parse
 from .records import RunRecord, config_id
 from .runner import Summary, game_seed_sequence, opened, run_smc, summarize
 from .signals import Terminated, sigterm_as_interrupt
@@ -44,7 +51,11 @@ from .store import Store
 
 __all__ = [
     "MAX_POOL_RESTARTS",
+    "PropertyError",
     "SPRT",
+    "TRACE_SIGNALS",
+    "Formula",
+    "GameTrace",
     "RunOptions",
     "RunRecord",
     "Store",
@@ -61,6 +72,7 @@ __all__ = [
     "okamoto_sample_size",
     "open_store",
     "opened",
+    "parse",
     "rate_percent",
     "run_smc",
     "sigterm_as_interrupt",

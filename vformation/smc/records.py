@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from vformation_env.trace import GameTrace
+
 __all__ = ["RunRecord", "canonical_json", "config_id"]
 
 
@@ -55,6 +57,15 @@ class RunRecord:
         only in ``wall_time`` compare equal.
     extra : dict
         Game-specific, JSON-serialisable details.
+    trace : GameTrace or None
+        The game's per-step signals (:mod:`vformation_env.trace`), of length
+        ``steps + 1``; ``None`` for a game stored before traces (or a game function
+        that records none). Not part of a record's identity: equality and hashing
+        compare the outcome fields only (every field but ``wall_time`` and ``trace``).
+        The trace is a function of the seed like the outcome, so a replayed record with
+        a trace equals the stored record without one when their outcomes agree; the
+        traces themselves are compared on their own (``GameTrace`` equality, e.g. by
+        :func:`vformation.replay.differences` when both records have one).
     """
 
     game_index: int
@@ -67,6 +78,7 @@ class RunRecord:
     final_J: float
     wall_time: float = field(default=0.0, compare=False)
     extra: dict[str, Any] = field(default_factory=dict)
+    trace: GameTrace | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("game_index", "master_seed", "steps", "collisions"):
@@ -94,6 +106,16 @@ class RunRecord:
             json.dumps(self.extra, allow_nan=False)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"RunRecord.extra must be JSON-serialisable: {exc}") from None
+        if self.trace is not None:
+            if not isinstance(self.trace, GameTrace):
+                raise ValueError(
+                    f"RunRecord.trace must be a GameTrace or None, got {type(self.trace).__name__}"
+                )
+            if len(self.trace) != self.steps + 1:
+                raise ValueError(
+                    f"RunRecord.trace must have steps + 1 = {self.steps + 1} rows, "
+                    f"got {len(self.trace)}"
+                )
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, RunRecord):
@@ -104,7 +126,10 @@ class RunRecord:
         return hash(_identity(self)[:3])
 
     def to_dict(self) -> dict[str, Any]:
-        """The record as a JSON-serialisable dict (``final_J`` NaN becomes ``None``)."""
+        """The record as a JSON-serialisable dict (``final_J`` NaN becomes ``None``).
+
+        The trace is left out (:meth:`GameTrace.to_json` gives it as JSON).
+        """
         return {
             "game_index": self.game_index,
             "master_seed": self.master_seed,

@@ -56,10 +56,14 @@ from typing import Any
 
 import numpy as np
 
+from vformation_env.trace import GameTrace
+
+from .errors import StoreError
 from .executors import PlayFn, WorkersLost, play_games, prepare_workers
 from .locations import open_store
 from .options import RunOptions
 from .progress import Progress
+from .properties import Formula
 from .records import RunRecord, config_id
 from .stats import _check_open_unit, clopper_pearson, hoeffding_half_width
 from .store import Store
@@ -113,7 +117,8 @@ class Summary:
     runs : int
         Games summarised.
     wins : int
-        Games the controller won.
+        Successful games: those the controller won, or, when ``property`` is given,
+        those whose trace satisfies it.
     success_rate : float
         ``wins / runs``.
     delta : float
@@ -125,9 +130,10 @@ class Summary:
     clopper_pearson : (float, float)
         Exact ``1 - alpha`` interval of the success probability.
     mean_duration : float or None
-        Mean convergence duration over the won games (``None`` if none was won).
+        Mean convergence duration over the successful games that were won (``None`` if
+        none).
     mean_horizon : float or None
-        Mean of the games' mean horizons over the won games (``None`` if none was won).
+        Mean of the games' mean horizons over the successful games (``None`` if none).
     mean_wall_time : float
         Mean seconds per game.
     collisions : int
@@ -136,6 +142,10 @@ class Summary:
         The store's id of the configuration, when known.
     sprt_decision : {None, "accept_h0", "accept_h1"}
         The sequential test's decision, when one was run.
+    property : str or None
+        The formula (canonical text, :mod:`vformation.smc.properties`) that judged each
+        game; ``None``: the game's own outcome (``won``), which its default property
+        (``GameSpec.default_property``) equals.
     """
 
     label: str
@@ -152,6 +162,7 @@ class Summary:
     collisions: int
     config_id: str | None = None
     sprt_decision: str | None = None
+    property: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The summary as a JSON-serialisable dict (the interval as a 2-list)."""
@@ -172,6 +183,8 @@ def summarize(
     *,
     config_id: str | None = None,
     sprt_decision: str | None = None,
+    successes: Iterable[bool] | None = None,
+    property: str | None = None,
 ) -> Summary:
     """Summarise finished games.
 
@@ -187,6 +200,11 @@ def summarize(
         The row's label.
     config_id, sprt_decision : str or None
         Copied into the summary.
+    successes : iterable of bool, optional
+        Whether each game (in the order of ``records``) counts as a success; default:
+        its ``won``. :func:`run_smc` passes the verdicts of a property here.
+    property : str, optional
+        The property that gave ``successes``, copied into the summary.
 
     Returns
     -------
@@ -203,7 +221,15 @@ def summarize(
     delta = _check_open_unit("delta", delta)
     alpha = _check_open_unit("alpha", alpha)
     n = len(records)
-    won = [r for r in records if r.won]
+    if successes is None:
+        won = [r for r in records if r.won]
+    else:
+        verdicts = [bool(v) for v in successes]
+        if len(verdicts) != n:
+            raise ValueError(
+                f"successes must hold one verdict per record ({n}), got {len(verdicts)}"
+            )
+        won = [r for r, ok in zip(records, verdicts, strict=True) if ok]
     return Summary(
         label=label,
         runs=n,
@@ -219,6 +245,7 @@ def summarize(
         collisions=sum(r.collisions for r in records),
         config_id=config_id,
         sprt_decision=sprt_decision,
+        property=property,
     )
 
 
@@ -248,6 +275,7 @@ def run_smc(
     *,
     label: str | None = None,
     options: RunOptions | None = None,
+    property: Formula | None = None,
 ) -> Summary:
     """Play ``n_runs`` i.i.d. games of ``config``, committing each, and summarise them.
 
@@ -277,6 +305,15 @@ def run_smc(
         How the games are played (``workers``, ``executor``, ``ray_address``,
         ``progress``, ``sequential``) and summarised (``delta``, ``alpha``); default
         ``RunOptions()``: one game after another in this process, with a progress bar.
+    property : Formula, optional
+        Judge each game by this bounded temporal formula over its trace
+        (:func:`vformation.smc.properties.parse` with
+        :data:`~vformation_env.trace.TRACE_SIGNALS`) instead of by its ``won``: the
+        summary and the sequential test count the games that satisfy it. Stored games
+        are judged on their stored traces, without playing them again; a stored game
+        without one (stored before traces were kept, here or in a read-only source) is
+        replayed first, and its trace stored in ``store`` when the replay gives the
+        stored record.
 
     Returns
     -------
@@ -286,7 +323,9 @@ def run_smc(
     ------
     StoreError
         If ``store`` holds runs of this configuration with another master seed, or results
-        that differ from what ``play`` returns now.
+        that differ from what ``play`` returns now; with ``property``, if a stored game
+        without a trace replays to another record, or has to be replayed while the
+        store is read-only (before anything is played).
         Also if the store is read-only and games are still to play (before any is
         played), or a write fails (full disk, a lock held longer than the store's
         timeout): the games committed before are kept.
@@ -309,6 +348,11 @@ def run_smc(
     n_runs, master_seed = int(n_runs), int(master_seed)
     if label is not None and not isinstance(label, str):
         raise ValueError(f"label must be a str or None, got {type(label).__name__}")
+    if property is not None and not isinstance(property, Formula):
+        raise TypeError(
+            f"property must be a vformation.smc.properties.Formula or None, got "
+            f"{type(property).__name__}"
+        )
     if options is None:
         options = RunOptions()
     if not isinstance(options, RunOptions):
@@ -324,6 +368,26 @@ def run_smc(
         # The store's own runs fix the seed; its read-only sources only add games of this one.
         db.require_master_seed(cid, master_seed, label)
         results = {r.game_index: r for r in db.runs(cid, master_seed) if r.game_index < n_runs}
+        traces: dict[int, GameTrace] = {}
+        if property is not None:
+            traces = db.traces(cid, master_seed)
+            lacking = sorted(i for i in results if results[i].trace is None and i not in traces)
+            if lacking:
+                traces.update(
+                    _trace_stored_games(
+                        db, play, config, cid, {i: results[i] for i in lacking}, label,
+                        master_seed, workers, executor, options,
+                    )
+                )  # fmt: skip
+        verdicts: dict[int, bool] = {}
+
+        def success(i: int) -> bool:
+            if property is None:
+                return results[i].won
+            if i not in verdicts:
+                trace = results[i].trace if results[i].trace is not None else traces[i]
+                verdicts[i] = property.evaluate(trace.as_mapping())
+            return verdicts[i]
 
         test = sequential.fresh() if sequential is not None else None
         next_index = 0
@@ -331,7 +395,7 @@ def run_smc(
         def feed() -> None:
             nonlocal next_index
             while test.decision is None and next_index in results:
-                test.update(results[next_index].won)
+                test.update(success(next_index))
                 next_index += 1
 
         if test is not None:
@@ -372,4 +436,63 @@ def run_smc(
             label,
             config_id=cid,
             sprt_decision=None if test is None else test.decision,
+            successes=[success(i) for i in range(used)],
+            property=None if property is None else str(property),
         )
+
+
+def _trace_stored_games(
+    db: Store,
+    play: PlayFn,
+    config: dict[str, Any],
+    cid: str,
+    stored: dict[int, RunRecord],
+    label: str,
+    master_seed: int,
+    workers: int,
+    executor: str,
+    options: RunOptions,
+) -> dict[int, GameTrace]:
+    """Replay stored games that have no trace, keep the traces of those that replay equal.
+
+    Each equal replay is committed with :meth:`Store.add_run` at once (a game of this
+    store gains its trace; a game of a read-only source is copied into this store with
+    it), so an interrupted run keeps them. A game that replays to another record (one
+    stored by an older version) cannot be judged by a trace: they are refused together.
+    """
+    shown = ", ".join(map(str, list(stored)[:8])) + (", ..." if len(stored) > 8 else "")
+    if not db.writable:
+        raise StoreError(
+            f"{len(stored)} stored games of {label!r} have no trace (games {shown}: stored "
+            "before traces were kept), and the store is read-only, so they cannot be "
+            "replayed for one; pass a writable --db, or fill a copy with `python -m "
+            "vformation.replay --fill-traces --db COPY`"
+        )
+    bar = Progress(len(stored), 0, f"{label} (traces)", options.progress)
+    games = play_games(
+        play, config, list(stored), master_seed, workers=workers, executor=executor,
+        ray_address=options.ray_address,
+    )  # fmt: skip
+    traces: dict[int, GameTrace] = {}
+    differ: list[int] = []
+    try:
+        with closing(games):
+            for i, record in games:
+                if record != stored[i] or record.trace is None:
+                    differ.append(i)
+                else:
+                    db.add_run(cid, record)
+                    traces[i] = record.trace
+                bar.update()
+    finally:
+        bar.close()
+    if differ:
+        differ.sort()
+        listed = ", ".join(map(str, differ[:8])) + (", ..." if len(differ) > 8 else "")
+        raise StoreError(
+            f"{len(differ)} stored games of {label!r} replay to another record now (games "
+            f"{listed}: stored by an older version), so no trace of theirs can be judged; "
+            f"the {len(traces)} that replayed equal keep their traces in {db.path}; use "
+            "another --db to judge freshly played games"
+        )
+    return traces

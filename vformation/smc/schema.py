@@ -4,16 +4,18 @@
 so two processes creating the same store both end up with the one complete file.
 :func:`connect` checks an existing file before anything is written to it — an empty
 (0-byte) file, a file that is not SQLite, an SQLite database of something else, a store
-of another schema version or one whose tables were changed is refused unchanged — and
-opens it, read-only when it cannot (or must not) be written. The file uses SQLite's WAL
+of a newer (or unknown) schema version or one whose tables were changed is refused
+unchanged — and opens it, read-only when it cannot (or must not) be written; a writable
+store of an older version is migrated (see "Versions" below). The file uses SQLite's WAL
 journal; nothing but the standard library's :mod:`sqlite3` is needed to read it.
 
-Schema (version 1)
+Schema (version 2)
 ------------------
 ``meta`` — one row per key::
 
-    key    TEXT PRIMARY KEY   -- 'schema_version' ('1'), 'created_at' (ISO 8601, UTC),
-    value  TEXT NOT NULL      -- 'package_version' (vformation's version at creation)
+    key    TEXT PRIMARY KEY   -- 'schema_version' ('2'), 'created_at' (ISO 8601, UTC),
+    value  TEXT NOT NULL      -- 'package_version' (vformation's version at creation);
+                              -- after a migration: 'migrated_from' ('1'), 'migrated_at'
 
 ``configs`` — one row per game configuration::
 
@@ -37,6 +39,27 @@ Schema (version 1)
     extra_json   TEXT NOT NULL     -- game-specific JSON object, '{}' if none
     finished_at  TEXT NOT NULL     -- ISO 8601 UTC time of the commit
     PRIMARY KEY (config_id, game_index)
+
+``traces`` — at most one row per run, written in the run's transaction (version 2)::
+
+    config_id    TEXT NOT NULL
+    game_index   INTEGER NOT NULL
+    format       INTEGER NOT NULL  -- the byte form's version (vformation_env.trace, 1)
+    n            INTEGER NOT NULL  -- rows of the trace: steps + 1 (t = 0 .. steps)
+    data         BLOB NOT NULL     -- GameTrace.to_bytes(): header, then zlib of the
+                                   -- signals t, J, VM, CV, UB, mindist, heading,
+                                   -- dheading, disp, collisions, horizon
+    PRIMARY KEY (config_id, game_index)
+    FOREIGN KEY (config_id, game_index) REFERENCES runs(config_id, game_index)
+
+A game stored before traces has no ``traces`` row (``python -m vformation.replay
+--fill-traces`` replays such games and adds theirs).
+
+Versions. A version-1 store (no ``traces`` table) opened writable is migrated in one
+transaction: the ``traces`` table is created, ``schema_version`` becomes '2' and
+``migrated_from``/``migrated_at`` are recorded; every other row is left as it was. One
+opened read-only (e.g. the committed store as a source) is read as it is, without
+traces. A store of a newer version than :data:`SCHEMA_VERSION` is refused.
 
 For example, the success rate of every configuration::
 
@@ -63,15 +86,20 @@ __all__ = [
     "check_header",
     "connect",
     "create",
+    "has_traces",
+    "stored_version",
     "unwritable_reason",
     "utc_now",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+
+#: The versions this code reads (older ones are migrated when opened writable).
+READABLE_VERSIONS = (1, 2)
 
 _HEADER = b"SQLite format 3\x00"
 
-#: The columns every schema-1 store has, table by table, in the order of the schema.
+#: The columns every store of this schema version has, table by table, in schema order.
 TABLES = {
     "meta": ("key", "value"),
     "configs": ("config_id", "config_json", "label"),
@@ -79,9 +107,26 @@ TABLES = {
         "config_id", "game_index", "master_seed", "won", "duration", "mean_horizon", "steps",
         "collisions", "final_J", "wall_time", "extra_json", "finished_at",
     ),
+    "traces": ("config_id", "game_index", "format", "n", "data"),
 }  # fmt: skip
 
-_SCHEMA = """
+#: The tables of each readable version.
+_VERSION_TABLES = {1: ("meta", "configs", "runs"), 2: tuple(TABLES)}
+
+_TRACES_TABLE = """
+CREATE TABLE IF NOT EXISTS traces (
+    config_id  TEXT NOT NULL,
+    game_index INTEGER NOT NULL,
+    format     INTEGER NOT NULL,
+    n          INTEGER NOT NULL CHECK (n >= 1),
+    data       BLOB NOT NULL,
+    PRIMARY KEY (config_id, game_index),
+    FOREIGN KEY (config_id, game_index) REFERENCES runs(config_id, game_index)
+)
+"""
+
+_SCHEMA = (
+    """
 CREATE TABLE meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -107,6 +152,8 @@ CREATE TABLE runs (
     PRIMARY KEY (config_id, game_index)
 );
 """
+    + _TRACES_TABLE
+)
 
 
 def utc_now() -> str:
@@ -244,7 +291,7 @@ def unwritable_reason(path: str) -> str | None:
 
 
 def _validate(conn: sqlite3.Connection, path: str) -> None:
-    """Refuse a database that is not a vformation store of this schema version."""
+    """Refuse a database that is not a vformation store of a readable schema version."""
     tables = {row[0] for row in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     if not tables:
         raise StoreError(
@@ -258,19 +305,24 @@ def _validate(conn: sqlite3.Connection, path: str) -> None:
             f"table; it has {sorted(tables)}): pass another path (e.g. another --db)"
         )
     row = None
+    version = SCHEMA_VERSION
     if "meta" in tables:
         try:
             row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         except sqlite3.OperationalError:
             row = None
-        if row is not None and row[0] != str(SCHEMA_VERSION):
-            raise StoreError(
-                f"{path!r} has store schema_version {row[0]!r}, this vformation reads "
-                f"version {SCHEMA_VERSION}: pass another path (e.g. another --db), or open "
-                "it with the vformation version that wrote it"
-            )
+        if row is not None:
+            readable = {str(v): v for v in READABLE_VERSIONS}
+            if row[0] not in readable:
+                raise StoreError(
+                    f"{path!r} has store schema_version {row[0]!r}, this vformation reads "
+                    f"versions {', '.join(readable)}: pass another path (e.g. another "
+                    "--db), or open it with the vformation version that wrote it"
+                )
+            version = readable[row[0]]
     problems = []
-    for table, columns in TABLES.items():
+    for table in _VERSION_TABLES[version]:
+        columns = TABLES[table]
         if table not in tables:
             problems.append(f"table {table!r} is missing")
             continue
@@ -286,6 +338,50 @@ def _validate(conn: sqlite3.Connection, path: str) -> None:
             f"vformation ({'; '.join(problems)}): restore it from a backup, or pass "
             "another path (e.g. another --db); nothing was written to it"
         )
+
+
+def stored_version(conn: sqlite3.Connection) -> int:
+    """The ``schema_version`` of a store that passed the checks of :func:`connect`."""
+    row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+    return int(row[0])
+
+
+def has_traces(conn: sqlite3.Connection) -> bool:
+    """Whether the store has the ``traces`` table (version 2 and later)."""
+    row = conn.execute(
+        "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'traces'"
+    ).fetchone()
+    return row is not None
+
+
+def _migrate(conn: sqlite3.Connection) -> None:
+    """Bring a writable store of an older version to :data:`SCHEMA_VERSION`, in one transaction.
+
+    Version 1 to 2: create ``traces``, set ``schema_version``, record
+    ``migrated_from`` and ``migrated_at``. The version is read again inside the
+    transaction, so of two processes migrating at once the second finds nothing to do.
+    """
+    if stored_version(conn) == SCHEMA_VERSION:
+        return
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        old = stored_version(conn)
+        if old == 1:
+            conn.execute(_TRACES_TABLE)
+            conn.executemany(
+                "INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)",
+                [
+                    ("schema_version", str(SCHEMA_VERSION)),
+                    ("migrated_from", str(old)),
+                    ("migrated_at", utc_now()),
+                ],
+            )
+        conn.execute("COMMIT")
+    except BaseException:
+        if conn.in_transaction:
+            with contextlib.suppress(sqlite3.Error):
+                conn.execute("ROLLBACK")
+        raise
 
 
 # -------------------------------------------------------------------------- connecting
@@ -325,12 +421,15 @@ def connect(
     -------
     (sqlite3.Connection, str or None)
         The connection (autocommit; WAL, ``synchronous=FULL`` and foreign keys when
-        writable), and why it is read-only (``None`` when writable).
+        writable), and why it is read-only (``None`` when writable). A writable store
+        of an older version is migrated first (see the module docstring); a read-only
+        one is left as it is (:func:`has_traces` tells whether it has traces).
 
     Raises
     ------
     StoreError
-        If the file is not a usable store of this schema version (nothing is written).
+        If the file is not a usable store of a readable schema version (nothing is
+        written).
     sqlite3.Error
         If SQLite fails otherwise.
     """
@@ -363,4 +462,11 @@ def connect(
         return _connect_read_only(path, timeout), f"SQLite cannot write it: {exc}"
     conn.execute("PRAGMA synchronous=FULL")
     conn.execute("PRAGMA foreign_keys=ON")
+    try:
+        _migrate(conn)
+    except sqlite3.OperationalError as exc:
+        conn.close()
+        if "readonly" not in str(exc):
+            raise
+        return _connect_read_only(path, timeout), f"SQLite cannot write it: {exc}"
     return conn, None

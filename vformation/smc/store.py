@@ -34,6 +34,8 @@ from collections.abc import Iterable, Iterator
 from numbers import Real
 from typing import Any
 
+from vformation_env.trace import TRACE_FORMAT, GameTrace
+
 from . import schema
 from .errors import StoreError, sqlite_cause
 from .records import RunRecord, canonical_json, config_id
@@ -53,6 +55,8 @@ _INSERT_RUN = (
     f"INSERT INTO runs ({', '.join(schema.TABLES['runs'])}) "
     f"VALUES ({', '.join('?' * len(schema.TABLES['runs']))})"
 )
+
+_INSERT_TRACE = "INSERT INTO traces (config_id, game_index, format, n, data) VALUES (?, ?, ?, ?, ?)"
 
 
 class Store:
@@ -79,8 +83,15 @@ class Store:
     sources : iterable of str or os.PathLike, default ()
         Other stores, opened read-only, whose games count as stored: the reads
         (:meth:`configs`, :meth:`config`, :meth:`done_indices`, :meth:`master_seed`,
-        :meth:`runs`) see this store's games and, for game indices it lacks, theirs
-        (with the same master seed); writes go to this store only.
+        :meth:`runs`, :meth:`trace`, :meth:`traces`) see this store's games and, for
+        game indices it lacks, theirs (with the same master seed); writes go to this
+        store only.
+
+    Notes
+    -----
+    A store of schema version 1 (before traces) opened writable is migrated to
+    version 2 (:mod:`vformation.smc.schema`, "Versions"), keeping every row; opened
+    read-only it is read as it is and has no traces (:attr:`has_traces`).
 
     Raises
     ------
@@ -99,6 +110,7 @@ class Store:
     ):
         self.path = os.fspath(path)
         self._conn: sqlite3.Connection | None = None
+        self._has_traces = False
         self.sources: tuple[Store, ...] = ()
         timeout = DEFAULT_TIMEOUT if timeout is None else timeout
         if isinstance(timeout, bool) or not isinstance(timeout, Real) or not timeout > 0:
@@ -121,6 +133,7 @@ class Store:
             self._conn, self._read_only_reason = schema.connect(
                 self.path, self.timeout, self._read_only_reason
             )
+            self._has_traces = schema.has_traces(self._conn)
         except sqlite3.Error as exc:
             self.close()
             cause, todo = sqlite_cause(exc, self.timeout)
@@ -183,6 +196,11 @@ class Store:
         if self._conn is None:
             raise StoreError(f"store {self.path!r} is closed")
         return self._conn
+
+    @property
+    def has_traces(self) -> bool:
+        """Whether this store (not its sources) has the ``traces`` table (version >= 2)."""
+        return self._has_traces
 
     @property
     def writable(self) -> bool:
@@ -400,7 +418,14 @@ class Store:
         -------
         bool
             ``True`` if written; ``False`` if the same result was already stored (an
-            identical re-insert is harmless; ``wall_time`` is not compared).
+            identical re-insert is harmless; ``wall_time`` and the trace are not
+            compared).
+
+        Notes
+        -----
+        ``record.trace``, when given, is written in the same transaction as the run
+        row, so a game is never stored with half of it. Re-adding a stored game whose
+        row has no trace yet adds the record's trace (and still returns ``False``).
 
         Raises
         ------
@@ -439,7 +464,14 @@ class Store:
             if row is not None:
                 stored = _record_from_row(row)
                 if stored == record:
-                    conn.execute("ROLLBACK")
+                    if (
+                        record.trace is not None
+                        and self._own_trace_row(config_id, record.game_index) is None
+                    ):
+                        self._insert_trace(conn, config_id, record.game_index, record.trace)
+                        conn.execute("COMMIT")
+                    else:
+                        conn.execute("ROLLBACK")
                     return False
                 raise StoreError(
                     f"store {self.path!r} already holds a different result for game "
@@ -449,8 +481,188 @@ class Store:
                 )
             self.require_master_seed(config_id, record.master_seed)
             conn.execute(_INSERT_RUN, values)
+            if record.trace is not None:
+                self._insert_trace(conn, config_id, record.game_index, record.trace)
             conn.execute("COMMIT")
         return True
+
+    # ------------------------------------------------------------------ traces
+    def _insert_trace(
+        self, conn: sqlite3.Connection, config_id: str, game_index: int, trace: GameTrace
+    ) -> None:
+        if not self._has_traces:  # a writable store was migrated when opened
+            raise StoreError(f"store {self.path!r} has no traces table (schema version 1)")
+        conn.execute(
+            _INSERT_TRACE, (config_id, game_index, TRACE_FORMAT, len(trace), trace.to_bytes())
+        )
+
+    def _own_trace_row(self, config_id: str, game_index: int) -> tuple[int, int, bytes] | None:
+        if not self._has_traces:
+            return None
+        with self._sql("read a trace") as conn:
+            return conn.execute(
+                "SELECT format, n, data FROM traces WHERE config_id = ? AND game_index = ?",
+                (config_id, game_index),
+            ).fetchone()
+
+    def _decode(self, config_id: str, game_index: int, row: tuple) -> GameTrace:
+        fmt, n, data = row
+        try:
+            trace = GameTrace.from_bytes(data)
+        except ValueError as exc:
+            raise StoreError(
+                f"cannot read the trace of game {game_index} of config {config_id[:12]}... "
+                f"in store {self.path!r}: {exc}"
+            ) from None
+        if fmt != TRACE_FORMAT or n != len(trace):
+            raise StoreError(
+                f"the trace row of game {game_index} of config {config_id[:12]}... in store "
+                f"{self.path!r} says format {fmt}, n = {n}; its data is format "
+                f"{TRACE_FORMAT}, n = {len(trace)}: the file was edited outside vformation"
+            )
+        return trace
+
+    def add_trace(self, config_id: str, game_index: int, trace: GameTrace) -> bool:
+        """Store the trace of a game stored here without one (e.g. one replayed).
+
+        Parameters
+        ----------
+        config_id : str
+        game_index : int
+            A game in this store's own ``runs`` (not a source's).
+        trace : GameTrace
+            Of length ``steps + 1`` of the stored game.
+
+        Returns
+        -------
+        bool
+            ``True`` if written; ``False`` if an equal trace was stored already.
+
+        Raises
+        ------
+        StoreError
+            If the game is not stored here, a different trace is, the lengths disagree,
+            or the write fails (read-only store, full disk, lock).
+        """
+        if not isinstance(trace, GameTrace):
+            raise ValueError(f"trace must be a GameTrace, got {type(trace).__name__}")
+        self.require_writable(f"store the trace of game {game_index}")
+        with self._sql(f"store the trace of game {game_index}") as conn:
+            conn.execute("BEGIN IMMEDIATE")
+            row = conn.execute(
+                "SELECT steps FROM runs WHERE config_id = ? AND game_index = ?",
+                (config_id, game_index),
+            ).fetchone()
+            if row is None:
+                raise StoreError(
+                    f"store {self.path!r} holds no game {game_index} of config "
+                    f"{config_id[:12]}...: store the game (add_run) before its trace"
+                )
+            if len(trace) != row[0] + 1:
+                raise StoreError(
+                    f"the trace of game {game_index} has {len(trace)} rows, the stored "
+                    f"game {row[0]} steps (steps + 1 = {row[0] + 1} rows expected)"
+                )
+            stored = self._own_trace_row(config_id, game_index)
+            if stored is not None:
+                conn.execute("ROLLBACK")
+                if self._decode(config_id, game_index, stored) == trace:
+                    return False
+                raise StoreError(
+                    f"store {self.path!r} already holds a different trace for game "
+                    f"{game_index} of config {config_id[:12]}...; games must be "
+                    "deterministic in (config, master_seed, game_index)"
+                )
+            self._insert_trace(conn, config_id, game_index, trace)
+            conn.execute("COMMIT")
+        return True
+
+    def missing_traces(self, config_id: str) -> list[int]:
+        """The game indices of ``config_id`` stored here (not in a source) without a trace."""
+        with self._sql("read the runs") as conn:
+            if not self._has_traces:
+                rows = conn.execute(
+                    "SELECT game_index FROM runs WHERE config_id = ? ORDER BY game_index",
+                    (config_id,),
+                )
+            else:
+                rows = conn.execute(
+                    "SELECT game_index FROM runs WHERE config_id = ? AND game_index NOT IN "
+                    "(SELECT game_index FROM traces WHERE config_id = ?) ORDER BY game_index",
+                    (config_id, config_id),
+                )
+            return [row[0] for row in rows]
+
+    def _own_traces(self, config_id: str) -> dict[int, GameTrace]:
+        if not self._has_traces:
+            return {}
+        with self._sql("read the traces") as conn:
+            rows = conn.execute(
+                "SELECT game_index, format, n, data FROM traces WHERE config_id = ? "
+                "ORDER BY game_index",
+                (config_id,),
+            ).fetchall()
+        return {row[0]: self._decode(config_id, row[0], row[1:]) for row in rows}
+
+    def traces(self, config_id: str, master_seed: int | None = None) -> dict[int, GameTrace]:
+        """The stored traces of ``config_id``'s games, by game index (in index order).
+
+        The games are those of :meth:`runs` (same ``master_seed`` rule): a game's trace
+        comes from the store its run comes from, and a game stored without a trace (a
+        store of schema version 1, or a game played before traces) has none here.
+
+        Parameters
+        ----------
+        config_id : str
+        master_seed : int, optional
+            As in :meth:`runs`.
+        """
+        with self._sql("read the runs") as conn:
+            own = {
+                row[0]
+                for row in conn.execute(
+                    "SELECT game_index FROM runs WHERE config_id = ?", (config_id,)
+                )
+            }
+        found = self._own_traces(config_id)
+        if self.sources:
+            seed = self._source_seed(config_id, master_seed)
+            taken = set(own)
+            for source in self.sources:
+                source_seed = source.master_seed(config_id)
+                if source_seed is None or (seed is not None and source_seed != seed):
+                    continue
+                seed = source_seed
+                indices = source.done_indices(config_id) - taken
+                for index, trace in source.traces(config_id).items():
+                    if index in indices:
+                        found[index] = trace
+                taken |= indices
+        return {index: found[index] for index in sorted(found)}
+
+    def trace(self, config_id: str, game_index: int) -> GameTrace | None:
+        """The trace of one game (``None`` if the game or its trace is not stored).
+
+        Read like :meth:`traces`: this store's row when it holds the game, else the
+        first source (with the master seed of :meth:`runs`) that does.
+        """
+        with self._sql("read the runs") as conn:
+            here = conn.execute(
+                "SELECT 1 FROM runs WHERE config_id = ? AND game_index = ?",
+                (config_id, game_index),
+            ).fetchone()
+        if here is not None:
+            row = self._own_trace_row(config_id, game_index)
+            return None if row is None else self._decode(config_id, game_index, row)
+        seed = self._source_seed(config_id, None)
+        for source in self.sources:
+            source_seed = source.master_seed(config_id)
+            if source_seed is None or (seed is not None and source_seed != seed):
+                continue
+            if game_index in source.done_indices(config_id):
+                return source.trace(config_id, game_index)
+            seed = source_seed
+        return None
 
     def runs(self, config_id: str, master_seed: int | None = None) -> list[RunRecord]:
         """Every stored game of ``config_id``, in ``game_index`` order.
