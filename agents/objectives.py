@@ -36,10 +36,13 @@ decoding, the dynamics (the operations of
 :func:`~vformation_env.dynamics.step_inplace`), the first step's collision test (those
 of :func:`~vformation_env.collisions.state_collides`) and the fitness
 (:func:`~vformation_env.fitness.lane_fitness`) are loops over the lanes that LLVM
-vectorises. They agree with the scalar model functions to about ``1e-15`` (``cos``,
-``sin``, ``exp`` and ``atan`` are computed by the polynomials of
-:mod:`vformation_env.lanes`); the tests hold them to NumPy rollouts with the public
-functions.
+vectorises. The fitness scores a pair's clear-view or wash term only in the lanes
+where it can be non-zero, packed together when few lanes need it
+(:func:`vformation_env.lanes.chunk_fitness`; which lanes are scored together changes
+no value, so plans and games are those of the kernels before). They agree with the
+scalar model functions to about ``1e-15`` (``cos``, ``sin``, ``exp`` and ``atan`` are
+computed by the polynomials of :mod:`vformation_env.lanes`); the tests hold them to
+NumPy rollouts with the public functions.
 """
 
 from __future__ import annotations

@@ -17,6 +17,15 @@ Run with ``python -m benchmarks.ampc`` from the repository root (one core:
 ``--quick`` limits the reference preset to ``h <= 2`` and plays fewer games.
 Targets: a reference-budget control step ``<= 0.9 s``; an RBG game (bird 2, paper
 preset) ``<= 3 s`` median.
+
+``--birds 7,9,11,15`` instead measures larger flocks with the ``default`` preset (what
+``vformation smc`` uses) and the paper's budget rules (``p = 2 beta B h``, ``200 nvars``
+iterations, stall window 20): per flock size ``B``, seconds per control step at
+``h = 1..5`` (one :class:`~agents.ampc.MPCController` step from an ideal ``B``-bird V
+with bird 3 removed, the median of ``--repeats`` seeds) and the median wall time of a
+whole RBG game (bird 3 removed, ``m = 40``, ``h_max = 5``) over ``--games`` seeds
+(``--games 0`` skips the games). List ``B = 7`` first: it is the in-run baseline. Target:
+``<= 1 s`` per control step at ``B = 15``, ``h = 5``.
 """
 
 from __future__ import annotations
@@ -43,10 +52,11 @@ from vformation_env.players import PHASE_FREE, observation  # noqa: E402
 AUTHORS_C_STEP_SECONDS = 8.9
 
 
-def _start_state(seed: int = 0):
-    pos, vel = vf.sample_ideal_v(7, seed)
-    alive = np.ones(7, dtype=bool)
-    alive[1] = False
+def _start_state(seed: int = 0, n_birds: int = 7, removed: int = 2):
+    """An ideal V of ``n_birds`` with bird ``removed`` (1-based) out of the flock."""
+    pos, vel = vf.sample_ideal_v(n_birds, seed)
+    alive = np.ones(n_birds, dtype=bool)
+    alive[removed - 1] = False
     return pos, vel, alive
 
 
@@ -128,13 +138,75 @@ def game_seconds(preset: str, games: int) -> None:
     )
 
 
+def flock_sizes(birds: list[int], horizons: list[int], repeats: int, games: int) -> None:
+    """Seconds per control step at each horizon and the median RBG game time, per ``B``
+    (``default`` preset, bird 3 removed)."""
+    for n_birds in birds:
+        spec = RemoveBirdsGame(flock=FlockConfig(n_birds=n_birds), removed=(3,), m=40)
+        obs = observation(*_start_state(0, n_birds, 3), 0, PHASE_FREE)
+        warm = MPCController(spec, horizon=1, iters_per_var=1)
+        warm.reset(seed=0)
+        warm.act(obs)  # compile
+        cells, cpu_cells = [], []
+        for h in horizons:
+            times, cpu = [], []
+            for r in range(repeats):
+                ctrl = MPCController(spec, horizon=h)
+                ctrl.reset(seed=r)
+                start, start_cpu = time.perf_counter(), time.process_time()
+                ctrl.act(obs)
+                times.append(time.perf_counter() - start)
+                cpu.append(time.process_time() - start_cpu)
+            cells.append(f"h={h} {statistics.median(times):6.3f}")
+            cpu_cells.append(f"h={h} {statistics.median(cpu):6.3f}")
+        # CPU time as well: on a shared machine the wall time includes waiting for a core
+        print(f"  B = {n_birds:2}: s/step (wall) " + " | ".join(cells), flush=True)
+        print(f"  B = {n_birds:2}: s/step (CPU)  " + " | ".join(cpu_cells), flush=True)
+        if games > 0:
+            recs = [play_match(spec, AMPCController(spec), seed=s) for s in range(games)]
+            wall = [r.wall_time for r in recs]
+            print(
+                f"  B = {n_birds:2}: RBG game median {statistics.median(wall):8.2f} s "
+                f"(mean {statistics.mean(wall):.2f}, max {max(wall):.2f}; won "
+                f"{sum(r.won for r in recs)}/{games}, steps "
+                f"{statistics.mean(r.steps for r in recs):.1f})",
+                flush=True,
+            )
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        msg = f"expected integers like 7,9,11,15, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if not values or min(values) < 4:
+        raise argparse.ArgumentTypeError(f"flock sizes must be integers >= 4, got {text!r}")
+    return values
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="reference h <= 2, fewer games")
     parser.add_argument("--games", type=int, default=None, help="RBG games per preset")
     parser.add_argument("--seconds", type=float, default=1.0, help="time per rate measurement")
+    parser.add_argument(
+        "--birds", type=_int_list, default=None,
+        help="flock sizes, e.g. 7,9,11,15: control steps and RBG games per B (default preset)",
+    )  # fmt: skip
+    parser.add_argument("--repeats", type=int, default=None, help="seeds per step timing")
     args = parser.parse_args(argv)
     games = args.games if args.games is not None else (5 if args.quick else 15)
+    if args.birds is not None:
+        games = args.games if args.games is not None else (1 if args.quick else 3)
+        repeats = args.repeats or (1 if args.quick else 3)
+        horizons = [1, 5] if args.quick else [1, 2, 3, 4, 5]
+        print(
+            "Flock sizes, default preset, bird 3 removed (seconds per control step; "
+            "target <= 1 s at B = 15, h = 5):"
+        )
+        flock_sizes(args.birds, horizons, repeats, games)
+        return
 
     print("Planning objective, one core:")
     objective_rates(args.seconds)

@@ -110,6 +110,41 @@ def test_lane_kernel_matches_scalar_kernel_and_oracle(n_birds, n):
         np.testing.assert_allclose(got[:, 0], ref[0], rtol=1e-9, atol=1e-13, err_msg=name)
 
 
+def _chunk(pos, vel, members):
+    """``lanes.chunk_fitness`` on flocks ``(n, B, 2)`` stored one per lane: ``(4, n)``."""
+    n, n_birds = pos.shape[:2]
+    lane = np.zeros((4, n_birds, lanes.LANES))
+    for row, arr in enumerate((pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1])):
+        lane[row, :, :n] = arr.T
+    out = np.empty((4, lanes.LANES))
+    c = FlockConfig()
+    lanes.chunk_fitness(
+        lane[0], lane[1], lane[2], lane[3], n, members, c.w, c.d0, c.lam, c.theta,
+        np.empty((3, n_birds, lanes.LANES)), np.empty((13, lanes.LANES)), out,
+    )  # fmt: skip
+    return out[:, :n]
+
+
+@pytest.mark.parametrize("n_birds", [7, 15])
+def test_packed_passes_give_every_lane_the_bits_it_gets_alone(n_birds):
+    """In a chunk where few lanes need the clear-view or the wash pass of a pair, those
+    lanes are packed and scored together; a chunk of one lane never packs. Both must
+    give the same bits, lane by lane (what keeps the planners' games replayable)."""
+    rng = np.random.default_rng(n_birds)
+    pos0, vel0 = vf.ideal_v(n_birds, heading=0.4, speed=0.8)
+    n = lanes.LANES
+    pos = pos0 + rng.normal(0.0, 0.02, (n, n_birds, 2))
+    vel = vel0 + rng.normal(0.0, 0.01, (n, n_birds, 2))
+    wild = rng.choice(n, 9, replace=False)  # few lanes far from the V: sparse passes
+    pos[wild] += rng.normal(0.0, 1.5, (wild.size, n_birds, 2))
+    vel[wild] += rng.normal(0.0, 0.2, (wild.size, n_birds, 2))
+    members = np.flatnonzero(np.arange(n_birds) != 2).astype(np.int64)
+    together = _chunk(pos, vel, members)
+    alone = np.concatenate([_chunk(pos[k : k + 1], vel[k : k + 1], members) for k in range(n)], 1)
+    np.testing.assert_array_equal(together, alone)
+    assert np.ptp(together[0, wild]) > 0.1 and np.ptp(together[0]) > 0.1
+
+
 def test_shared_mask_is_exact_and_mixed_masks_fall_back():
     rng = np.random.default_rng(3)
     pos = rng.uniform(0, 6, (130, 7, 2))

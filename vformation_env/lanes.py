@@ -7,7 +7,8 @@ is turned around: for each ordered pair of birds ``(i, j)`` an inner loop runs o
 *chunk* of up to :data:`LANES` flocks stored structure-of-arrays (``px[bird, lane]``),
 every branch becomes a select, and LLVM vectorises the inner loop. A cheap first pass
 over the chunk tells whether ``j`` can block ``i`` or wash it in any lane; the
-clear-view and the wash passes run only where it can.
+clear-view and the wash passes run only where it can, and when few lanes need them,
+on those lanes only, packed together (the same operations per lane, so the same bits).
 
 That needs ``exp``, ``atan`` and ``erf`` as plain arithmetic (:func:`exp_neg`,
 :func:`atan_small`, :func:`erf_small`; :func:`cos_sin` serves the planners' polar
@@ -286,6 +287,38 @@ def _wash_exponent(ahead, lat, lat_up, lat_down, d0):  # pragma: no cover - comp
     return q_up if lat >= lat_down else q_down
 
 
+#: A pass over a pair's lanes (clear view, wash) runs on the lanes that need it, packed
+#: together, when fewer than ``1 / _PACK_BELOW`` of the chunk's lanes do (measured on
+#: swarms at B = 7 and 15: docs/ampc.md, "Larger flocks"). Which lanes are scored together
+#: changes no value: every lane's operations are the same either way.
+_PACK_BELOW = 3
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _blocked_share(ahead, lat, w, tan_theta, theta):  # pragma: no cover - compiled
+    """The share of bird ``i``'s view cone that ``j`` blocks, for a pair where it
+    blocks (``ahead >= 0``, ``lat - w < tan(theta) ahead``): ``(hi - lo) / theta``."""
+    half_pi = 0.5 * math.pi
+    cone_lo = half_pi - theta
+    t_ah = tan_theta * ahead
+    inv_ahead = 1.0 / (ahead if ahead > 0.0 else 1.0)
+    lo_in = t_ah > lat + w
+    hi_in = (w - lat) < t_ah
+    x_lo = (lat + w) * inv_ahead if lo_in else 0.0
+    x_hi = (lat - w) * inv_ahead if hi_in else 0.0
+    lo = half_pi - atan_small(x_lo) if lo_in else cone_lo
+    hi = max(half_pi - atan_small(x_hi), cone_lo) if hi_in else half_pi + theta
+    return (hi - lo) * (1.0 / theta)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _wash_weight(lat, q, cos_ij, lat_down):  # pragma: no cover - compiled
+    """``(factor * exp(-q), z)`` of an active wash term: ``factor = cos_ij`` for upwash
+    (``lat >= lat_down``), 1 for downwash; ``z`` the argument of its ``erf``."""
+    factor = cos_ij if lat >= lat_down else 1.0
+    return factor * exp_neg(q), ERF_SLOPE * (lat - lat_down)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def chunk_fitness(
     px, py, vx, vy, n, members, w, d0, lam, theta, scratch, acc, out
@@ -352,10 +385,6 @@ def chunk_fitness(
                 vm[k] += (dx * dx + dy * dy) / (den * den)
 
     tan_theta = math.tan(theta)
-    cone_lo = 0.5 * math.pi - theta
-    cone_hi = 0.5 * math.pi + theta
-    half_pi = 0.5 * math.pi
-    inv_theta = 1.0 / theta
     lat_up = 2.0 * w - lam
     lat_down = w - lam
     for a in range(n_alive):
@@ -384,19 +413,28 @@ def chunk_fitness(
             if n_block > 0:
                 # clear view: as state_fitness, with both edges of the blocked
                 # interval written as pi/2 - atan(x / ahead), |x| < tan(theta)
-                for k in range(n):
-                    ahead = ah[k]
-                    lat = lt[k]
-                    t_ah = tan_theta * ahead
-                    blocks = (ahead >= 0.0) & ((lat - w) < t_ah)
-                    inv_ahead = 1.0 / (ahead if ahead > 0.0 else 1.0)
-                    lo_in = t_ah > lat + w
-                    hi_in = (w - lat) < t_ah
-                    x_lo = (lat + w) * inv_ahead if lo_in else 0.0
-                    x_hi = (lat - w) * inv_ahead if hi_in else 0.0
-                    lo = half_pi - atan_small(x_lo) if lo_in else cone_lo
-                    hi = max(half_pi - atan_small(x_hi), cone_lo) if hi_in else cone_hi
-                    cv[k] += (hi - lo) * inv_theta if blocks else 0.0
+                if n_block * _PACK_BELOW < n:
+                    # few lanes blocked: packed (branch-free), scored in one vector
+                    # loop, added back lane by lane
+                    m = 0
+                    for k in range(n):
+                        ahead = ah[k]
+                        lat = lt[k]
+                        lane_of[m] = k
+                        z_of[m] = ahead
+                        erf_of[m] = lat
+                        m += 1 if (ahead >= 0.0) & ((lat - w) < tan_theta * ahead) else 0
+                    for t in range(m):
+                        z_of[t] = _blocked_share(z_of[t], erf_of[t], w, tan_theta, theta)
+                    for t in range(m):
+                        cv[int(lane_of[t])] += z_of[t]
+                else:
+                    for k in range(n):
+                        ahead = ah[k]
+                        lat = lt[k]
+                        blocks = (ahead >= 0.0) & ((lat - w) < tan_theta * ahead)
+                        share = _blocked_share(ahead, lat, w, tan_theta, theta)
+                        cv[k] += share if blocks else 0.0
             if n_wash == 0:
                 continue
             # upwash (in front, lateral >= w - lambda) or downwash (behind it): the
@@ -405,19 +443,54 @@ def chunk_fitness(
             # over lanes). The same decisions (ahead, lat_down, EXP_CUTOFF,
             # ERF_SATURATED) as selects, exp and erf as polynomials; the values agree
             # to a few ulps (tests/test_lanes.py holds the two equal term by term).
+            if n_wash * _PACK_BELOW < n:
+                # few lanes washed: their terms packed as the blocked lanes above,
+                # in place (m <= k: nothing not yet read is overwritten)
+                m = 0
+                for k in range(n):
+                    ahead = ah[k]
+                    lat = lt[k]
+                    q = qq[k]
+                    active = (ahead >= 0.0) & (q < EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
+                    lane_of[m] = k
+                    ah[m] = ahead
+                    lt[m] = lat
+                    qq[m] = q
+                    z_of[m] = ux[i, k] * ux[j, k] + uy[i, k] * uy[j, k]
+                    m += 1 if active else 0
+                n_erf = 0
+                for t in range(m):
+                    fe, z = _wash_weight(lt[t], qq[t], z_of[t], lat_down)
+                    erf_of[t] = fe * (1.0 if z >= 0.0 else -1.0)
+                    needs_erf = abs(z) < ERF_SATURATED
+                    erf_z[t] = z
+                    erf_w[t] = fe if needs_erf else 0.0
+                    n_erf += 1 if needs_erf else 0
+                for t in range(m):
+                    up[int(lane_of[t])] += erf_of[t]
+                if n_erf > 0:
+                    m_erf = 0
+                    for t in range(m):
+                        z_of[m_erf] = t
+                        ah[m_erf] = erf_z[t]
+                        m_erf += 1 if erf_w[t] != 0.0 else 0
+                    for s in range(m_erf):
+                        lt[s] = erf_small(ah[s])
+                    for s in range(m_erf):
+                        t = int(z_of[s])
+                        z = ah[s]
+                        up[int(lane_of[t])] += erf_w[t] * (lt[s] - (1.0 if z >= 0.0 else -1.0))
+                continue
             n_erf = 0
             for k in range(n):
                 ahead = ah[k]
                 lat = lt[k]
                 q = qq[k]
-                upwash = lat >= lat_down
                 active = (ahead >= 0.0) & (q < EXP_CUTOFF) & ((ahead > 0.0) | (lat < lat_down))
-                z = ERF_SLOPE * (lat - lat_down)
-                sm = 1.0 if z >= 0.0 else -1.0  # erf(z) where it has saturated
                 cos_ij = ux[i, k] * ux[j, k] + uy[i, k] * uy[j, k]
-                factor = cos_ij if upwash else 1.0
-                fe = factor * exp_neg(q if q < EXP_CUTOFF else 0.0) if active else 0.0
-                up[k] += fe * sm
+                fe, z = _wash_weight(lat, q if q < EXP_CUTOFF else 0.0, cos_ij, lat_down)
+                fe = fe if active else 0.0
+                up[k] += fe * (1.0 if z >= 0.0 else -1.0)  # erf(z) where it has saturated
                 needs_erf = abs(z) < ERF_SATURATED
                 erf_z[k] = z
                 erf_w[k] = fe if needs_erf else 0.0
