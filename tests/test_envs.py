@@ -740,7 +740,8 @@ VECTOR_IDS = [i for i, (_, vector) in sorted(ENV_IDS.items()) if vector is not N
 
 @pytest.mark.parametrize("env_id", VECTOR_IDS)
 def test_make_vec_uses_the_vector_entry_point(env_id):
-    budget = {"attack_steps": 3, "recovery_steps": 2} if "Displacement" in env_id else {"m": 5}
+    displaces = "Displacement" in env_id or "Energy" in env_id
+    budget = {"attack_steps": 3, "recovery_steps": 2} if displaces else {"m": 5}
     envs = gym.make_vec(env_id, num_envs=6, **budget)
     assert isinstance(envs, vf.FlockVectorEnv)
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP

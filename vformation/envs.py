@@ -24,6 +24,8 @@ factory                           id                                    default 
 :func:`make_random_displacement`  ``vformation/RandomDisplacement-v0``  ``"random"``
 :func:`make_ampc_attack`          ``vformation/AMPCAttack-v0``          ``"ampc"`` (attacker)
 :func:`make_attack_ampc`          ``vformation/AttackAMPC-v0``          ``"ampc"`` (controller)
+:func:`make_energy`               ``vformation/Energy-v0``              ``"random"``
+:func:`make_attack_energy`        ``vformation/AttackEnergy-v0``        ``"ampc"`` (controller)
 ================================  ====================================  ======================
 
 Training an attacker against the default AMPC controller runs at a few steps per
@@ -51,8 +53,10 @@ __all__ = [
     "FAST_CONTROLLER_OPTIONS",
     "make_ampc_attack",
     "make_attack_ampc",
+    "make_attack_energy",
     "make_attacker_env",
     "make_controller_env",
+    "make_energy",
     "make_random_displacement",
     "make_reach",
     "make_remove_birds",
@@ -206,9 +210,42 @@ def make_attack_ampc(
     **config
         Game parameters, flock constants and environment options.
     """
-    if fast:
-        if opponent != "ampc" or opponent_options:
-            raise ValueError("fast=True chooses the controller: do not pass opponent options")
-        opponent_options = FAST_CONTROLLER_OPTIONS
+    opponent_options = _fast_options(fast, opponent, opponent_options)
     env = make_attacker_env("ampc_attack", opponent, opponent_options, **config)
     return _for_id("vformation/AttackAMPC-v0", env)
+
+
+def _fast_options(
+    fast: bool, opponent: Any, opponent_options: Mapping[str, Any] | None
+) -> Mapping[str, Any] | None:
+    """The controller's options of an attacker id: :data:`FAST_CONTROLLER_OPTIONS` with
+    ``fast=True`` (which leaves the AMPC controller's options to it)."""
+    if not fast:
+        return opponent_options
+    if opponent != "ampc" or opponent_options:
+        raise ValueError("fast=True chooses the controller: do not pass opponent options")
+    return FAST_CONTROLLER_OPTIONS
+
+
+def make_energy(
+    opponent: Any = "random", opponent_options: Mapping[str, Any] | None = None, **config: Any
+) -> ControllerEnv:
+    """``vformation/Energy-v0``: the energy game (``docs/games.md``) against the random
+    attacker (``opponent="ampc"``: its planning attacker)."""
+    env = make_controller_env("energy", opponent, opponent_options, **config)
+    return _for_id("vformation/Energy-v0", env)
+
+
+def make_attack_energy(
+    opponent: Any = "ampc",
+    opponent_options: Mapping[str, Any] | None = None,
+    *,
+    fast: bool = False,
+    **config: Any,
+) -> AttackerEnv:
+    """``vformation/AttackEnergy-v0``: the attacker's side of the energy game against
+    the AMPC controller (``fast=True``: :data:`FAST_CONTROLLER_OPTIONS`, as for
+    :func:`make_attack_ampc`)."""
+    opponent_options = _fast_options(fast, opponent, opponent_options)
+    env = make_attacker_env("energy", opponent, opponent_options, **config)
+    return _for_id("vformation/AttackEnergy-v0", env)

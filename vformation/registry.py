@@ -7,23 +7,39 @@ their players here.
 
 Each entry is ``"module:Class"`` and is imported on first use; a player class is built
 as ``Class(spec, **options)`` with the game's :class:`~vformation_env.games.GameSpec`.
-A name ``"sb3:PATH"`` loads a saved Stable-Baselines3 model as a player.
+A name ``"sb3:PATH"`` loads a saved Stable-Baselines3 model as a player; ``"nn:PATH"``
+a neural controller saved by ``vformation distill`` (:class:`agents.neural.NeuralController`;
+``"sb3:PATH"`` naming such a model directory loads it too), and ``"distilled"`` the one
+committed at :data:`DISTILLED_MODEL` (docs/distill.md).
 """
 
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 from typing import Any
 
 from vformation_env.games import GameSpec
 from vformation_env.players import Player
 
-__all__ = ["CONTROLLERS", "ATTACKERS", "make_player", "make_controller", "make_attacker"]
+__all__ = [
+    "ATTACKERS",
+    "CONTROLLERS",
+    "DISTILLED_MODEL",
+    "NN_PREFIX",
+    "PLAYER_PREFIXES",
+    "SB3_PREFIX",
+    "make_attacker",
+    "make_controller",
+    "make_player",
+]
 
 CONTROLLERS: dict[str, str] = {
     "ampc": "agents.ampc:AMPCController",
     "mpc": "agents.ampc:MPCController",
     "zero": "agents.simple:ZeroController",
+    # built by make_player from DISTILLED_MODEL
+    "distilled": "agents.neural:NeuralController",
 }
 ATTACKERS: dict[str, str] = {
     "remove": "agents.attackers:RemoveBirdsAttacker",
@@ -32,6 +48,13 @@ ATTACKERS: dict[str, str] = {
     "none": "agents.simple:NoAttacker",
 }
 SB3_PREFIX = "sb3:"
+NN_PREFIX = "nn:"
+#: The prefixes of a name that loads a saved model: ``PREFIX + PATH``.
+PLAYER_PREFIXES = (SB3_PREFIX, NN_PREFIX)
+#: The neural controller ``"distilled"`` loads (a model directory in the checkout).
+DISTILLED_MODEL = Path(__file__).resolve().parents[1] / "results" / "distilled" / "model"
+_NEURAL = "agents.neural:NeuralController"
+_NEURAL_HEADER = "model.json"
 
 
 def _load(target: str) -> type:
@@ -46,7 +69,8 @@ def make_player(role: str, name: str, spec: GameSpec, **options: Any) -> Player:
     ----------
     role : {"controller", "attacker"}
     name : str
-        A key of :data:`CONTROLLERS` / :data:`ATTACKERS`, or ``"sb3:path/to/model.zip"``.
+        A key of :data:`CONTROLLERS` / :data:`ATTACKERS`, ``"sb3:path/to/model.zip"``, or
+        (controllers) ``"nn:path/to/model_dir"``.
     spec : GameSpec
         The game the player will play.
     **options
@@ -54,16 +78,44 @@ def make_player(role: str, name: str, spec: GameSpec, **options: Any) -> Player:
     """
     if role not in ("controller", "attacker"):
         raise ValueError(f"role must be 'controller' or 'attacker', got {role!r}")
+    if name.startswith(NN_PREFIX) or (name == "distilled" and role == "controller"):
+        return _neural(role, name, spec, options)
     if name.startswith(SB3_PREFIX):
+        path = Path(name[len(SB3_PREFIX) :])
+        if (
+            path.is_dir()
+            and (path / _NEURAL_HEADER).is_file()
+            and not (path / "model.zip").exists()
+        ):
+            return _neural(role, NN_PREFIX + str(path), spec, options)
         cls = _load("agents.sb3:SB3Player")
         return cls(name[len(SB3_PREFIX) :], spec, role=role, **options)
     table = CONTROLLERS if role == "controller" else ATTACKERS
     if name not in table:
         raise ValueError(
-            f"unknown {role} {name!r}; choose one of {sorted(table)} or 'sb3:PATH' for a "
+            f"unknown {role} {name!r}; choose one of {sorted(table)}, 'sb3:PATH' for a "
             "saved Stable-Baselines3 model"
+            + (" or 'nn:PATH' for a neural controller" if role == "controller" else "")
         )
     return _load(table[name])(spec, **options)
+
+
+def _neural(role: str, name: str, spec: GameSpec, options: dict[str, Any]) -> Player:
+    """A :class:`agents.neural.NeuralController` from ``nn:PATH`` or ``distilled``."""
+    if role != "controller":
+        raise ValueError(f"{name!r} is a neural controller; it cannot play the {role}")
+    if name == "distilled":
+        path = DISTILLED_MODEL
+        if not (path / _NEURAL_HEADER).is_file():
+            raise ValueError(
+                f"controller 'distilled' loads the committed model at {path}, which is not "
+                "there yet: make it with `vformation distill --game rbg --remove 2 --out "
+                "results/distilled/model` (docs/distill.md), or name another one with "
+                "--controller nn:PATH"
+            )
+    else:
+        path = Path(name[len(NN_PREFIX) :])
+    return _load(_NEURAL)(path, spec, **options)
 
 
 def make_controller(name: str, spec: GameSpec, **options: Any) -> Player:

@@ -208,6 +208,7 @@ COMMAND_GROUPS: dict[str, tuple[str, ...]] = {
     "render": ("model", "planners", "render"),
     "plot": ("model", "planners"),
     "train": ("model", "planners", "envs"),
+    "distill": ("model", "planners"),
 }
 
 

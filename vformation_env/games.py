@@ -2,7 +2,8 @@
 
 A game is configuration: one frozen, validated dataclass per game
 (:class:`ReachGame`, :class:`RemoveBirdsGame`, :class:`RandomDisplacementGame`,
-:class:`AMPCAttackGame`). The dataclass is the game's declaration, which the one engine
+:class:`AMPCAttackGame`, :class:`EnergyGame`; ``docs/games.md`` has the last one's
+choices). The dataclass is the game's declaration, which the one engine
 (:mod:`vformation_env.engine`) reads: the removal at ``t = 0`` and who chooses it
 (:attr:`GameSpec.removal_by_attacker`), the attack window and its budget ``R, M``, the
 counted window and the step budget. :class:`Game` runs any of them on that engine.
@@ -22,7 +23,13 @@ game                       attacker       attack_steps max_steps     counted ste
 ``remove_birds`` (RBG)     removes R at 0 0            ``m`` (40)    ``0..m``
 ``random_displacement``    R random birds 20           20 + 20       ``20..40``
 ``ampc_attack``            AMPC attacker  20           20 + 20       ``20..40``
+``energy``                 R birds        20           20 + 20       ``0..40``
 =========================  =============  ===========  ============  ==============
+
+The energy game is decided differently (:attr:`GameSpec.outcome_rule` ``"budget"``):
+it is played to its step budget, and the controller wins iff at most
+``max_out_of_v`` counted steps had ``J >= phi`` and the counted ``sum(UB - 1)`` is at
+most ``max_energy``.
 
 Displacements are projected onto the attacker's budget by :func:`project_displacement`:
 at most ``R`` birds in the flock (those with the largest displacements) and magnitude
@@ -45,6 +52,7 @@ from vformation_env.state import FlockState
 
 __all__ = [
     "AMPCAttackGame",
+    "EnergyGame",
     "Game",
     "GameSpec",
     "RandomDisplacementGame",
@@ -131,6 +139,23 @@ class GameSpec:
         """Whether the attacker's move at ``t = 0`` is a removal it chooses: the one
         place every consumer (match loop, environments, spaces, experiments) asks."""
         return self.removes_birds and self.removed is None
+
+    @property
+    def outcome_rule(self) -> Literal["reach", "budget"]:
+        """How the game is decided: ``"reach"``, won at the first counted step with
+        ``J < phi`` (the paper's games); ``"budget"``, decided at the step budget by
+        :attr:`out_of_v_budget` and :attr:`energy_budget` (the energy game)."""
+        return "reach"
+
+    @property
+    def out_of_v_budget(self) -> int:
+        """Budget rule: the most counted steps with ``J >= phi`` in a win (0 otherwise)."""
+        return 0
+
+    @property
+    def energy_budget(self) -> float:
+        """Budget rule: the largest counted ``sum(UB - 1)`` in a win (0 otherwise)."""
+        return 0.0
 
     @property
     def default_property(self) -> str:
@@ -329,11 +354,82 @@ class AMPCAttackGame(_DisplacementGame):
     name: ClassVar[str] = "ampc_attack"
 
 
+@dataclass(frozen=True)
+class EnergyGame(_DisplacementGame):
+    """The energy game: the attacker displaces birds to keep the flock out of a V, and
+    so flying without upwash, for as long as it can (``docs/games.md``).
+
+    A displacement game (``R`` birds, magnitude ``<= M`` per step, attack and recovery
+    windows as in RDG) whose every step counts, from ``t = 0``. It is decided at the
+    step budget, not at the first V: the controller wins iff
+
+    * at most ``max_out_of_v`` counted steps have ``J >= phi`` (out of a V), and
+    * the flock's energy, ``E = sum over the counted steps of (UB - 1)``, is at most
+      ``max_energy``.
+
+    ``UB - 1`` is the flock's upwash shortfall beyond the leader's (``UB = sum_i (1 -
+    um_i)``, 1 in an ideal V): in birds without upwash, so ``E`` is in bird-steps of
+    flight without upwash, 0 for a flock that holds an ideal V.
+
+    Parameters
+    ----------
+    M, R
+        As in RDG (default ``M = 0.5``, ``R = 1``).
+    attack_steps : int, default 20
+        The attack window ``t = 0 .. attack_steps - 1``.
+    recovery_steps : int, default 20
+        Steps after the attack; the game lasts ``attack_steps + recovery_steps``, all
+        counted (``t = 0 .. attack_steps + recovery_steps``).
+    max_out_of_v : int, default 30
+        ``K``, ``>= 0`` (at least the ``T + 1`` counted rows: only the energy decides).
+    max_energy : float, default 15.0
+        ``E_max``, in bird-steps, ``>= 0``.
+    """
+
+    name: ClassVar[str] = "energy"
+    max_out_of_v: int = 30
+    max_energy: float = 15.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        set_ = object.__setattr__
+        # no upper bound: K >= the counted rows leaves the decision to the energy
+        set_(self, "max_out_of_v", check_int("max_out_of_v", self.max_out_of_v, low=0))
+        set_(self, "max_energy", check_real("max_energy", self.max_energy, low=0.0))
+
+    @property
+    def counted_from(self) -> int:
+        return 0
+
+    @property
+    def outcome_rule(self) -> Literal["reach", "budget"]:
+        return "budget"
+
+    @property
+    def out_of_v_budget(self) -> int:
+        return self.max_out_of_v
+
+    @property
+    def energy_budget(self) -> float:
+        return self.max_energy
+
+    @property
+    def default_property(self) -> str:
+        """``count[0,T](J >= phi) <= K and sum[0,T](UB - 1) <= E_max``: the game's
+        outcome (the engine's budget rule) as a property of its trace."""
+        a, b = self.counted_from, self.max_steps
+        return (
+            f"count[{a},{b}](J >= {self.flock.phi!r}) <= {self.max_out_of_v} and "
+            f"sum[{a},{b}](UB - 1) <= {self.max_energy!r}"
+        )
+
+
 GAMES: dict[str, type[GameSpec]] = {
     "reach": ReachGame,
     "remove_birds": RemoveBirdsGame,
     "random_displacement": RandomDisplacementGame,
     "ampc_attack": AMPCAttackGame,
+    "energy": EnergyGame,
 }
 _ALIASES = {"rbg": "remove_birds", "rdg": "random_displacement", "ampc": "ampc_attack"}
 #: The short names of the games (``"rbg"``, ...) and the canonical name each stands for.
@@ -347,11 +443,12 @@ def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -
     ----------
     game : str
         ``"reach"``, ``"remove_birds"`` (``"rbg"``), ``"random_displacement"``
-        (``"rdg"``) or ``"ampc_attack"`` (``"ampc"``).
+        (``"rdg"``), ``"ampc_attack"`` (``"ampc"``) or ``"energy"``.
     flock : FlockConfig, optional
     **params
         ``m``, ``removed``, ``n_remove`` (RBG); ``M``, ``R``, ``attack_steps``,
-        ``recovery_steps`` (displacement games); ``start``.
+        ``recovery_steps`` (displacement games); ``max_out_of_v``, ``max_energy``
+        (energy); ``start``.
     """
     key = _ALIASES.get(game, game)
     if key not in GAMES:
@@ -360,7 +457,9 @@ def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -
     common: dict[str, Any] = {"flock": flock or FlockConfig()}
     if "start" in params:
         common["start"] = params.pop("start")
-    if issubclass(cls, _DisplacementGame):
+    if cls is EnergyGame:
+        allowed = {"M", "R", "attack_steps", "recovery_steps", "max_out_of_v", "max_energy"}
+    elif issubclass(cls, _DisplacementGame):
         allowed = {"M", "R", "attack_steps", "recovery_steps"}
     elif cls is RemoveBirdsGame:
         allowed = {"m", "removed", "n_remove"}

@@ -7,7 +7,8 @@ Creation               ``vformation_env.parallel_env(game="remove_birds")``,
 Actions                continuous
 Parallel API           yes
 Agents                 ``["controller", "attacker"]`` in ``random_displacement``,
-                       ``ampc_attack`` and ``remove_birds`` with ``removed=None``;
+                       ``ampc_attack``, ``energy`` and ``remove_birds`` with
+                       ``removed=None``;
                        ``["controller"]`` alone where the attacker has no move:
                        ``reach``, ``remove_birds`` with named birds (the default
                        ``removed=(2,)``) and a displacement game with
@@ -108,7 +109,10 @@ receives the negative.
 
 The game ends (both agents terminated) when the controller wins, ``J < phi`` at a
 counted step (``t >= 0``; ``t >= 20`` in the displacement games), and is truncated
-when the budget is spent (``t = m = 40``, or ``t = 20 + 20``). A start state that is
+when the budget is spent (``t = m = 40``, or ``t = 20 + 20``). The energy game
+(``"energy"``, ``docs/games.md``) is decided at its budget instead: every game is
+truncated at ``t = 20 + 20``, with the outcome bonus of its verdict (won iff the flock
+stayed within its out-of-V and energy budgets). A start state that is
 already a V ends at the first step, which applies no action. ``max_cycles`` (PettingZoo's
 step budget, default None: the game's own budget) truncates the game after
 ``max_cycles`` calls to ``step`` (the RBG removal step counts as one) if it has not

@@ -8,7 +8,13 @@ id                                    agent       scripted opponent (``opponent=
 ``vformation/RandomDisplacement-v0``  controller  ``"random"``                        yes
 ``vformation/AMPCAttack-v0``          controller  ``"ampc"`` attacker                 sync
 ``vformation/AttackAMPC-v0``          attacker    ``"ampc"`` controller               sync
+``vformation/Energy-v0``              controller  ``"random"``                        yes
+``vformation/AttackEnergy-v0``        attacker    ``"ampc"`` controller               sync
 ====================================  ==========  ==================================  ======
+
+``vformation/Energy-v0`` and ``vformation/AttackEnergy-v0`` play the energy game
+(:class:`~vformation_env.games.EnergyGame`, ``docs/games.md``): every game lasts its 40
+steps and ends truncated, ``info["outcome"]`` telling who won.
 
 The entry points are strings into the composition layer :mod:`vformation.envs`, which
 builds the opponent by name with :func:`vformation.registry.make_player`, so importing
@@ -24,8 +30,9 @@ order one, so ``PPO("MlpPolicy", gymnasium.make(id))`` learns on every id;
 ``vector_entry_point`` (:func:`make_vector_env`, the
 :class:`~vformation_env.vector_env.FlockVectorEnv` with its built-in attackers):
 ``gymnasium.make_vec(id, num_envs=K)`` steps ``K`` flocks in one compiled call.
-``vformation/AttackAMPC-v0`` also takes ``fast=True``: a cheaper AMPC controller for
-training (:data:`vformation.envs.FAST_CONTROLLER_OPTIONS`).
+``vformation/AttackAMPC-v0`` and ``vformation/AttackEnergy-v0`` also take
+``fast=True``: a cheaper AMPC controller for training
+(:data:`vformation.envs.FAST_CONTROLLER_OPTIONS`).
 
 Episode length. Every spec has ``max_episode_steps`` (:data:`MAX_EPISODE_STEPS`): the
 budget ``T`` of the id's game with its default parameters (40 for every id: ``m = 40``,
@@ -59,6 +66,7 @@ __all__ = [
     "ENV_IDS",
     "ID_GAMES",
     "MAX_EPISODE_STEPS",
+    "make_energy_vector",
     "make_random_displacement_vector",
     "make_reach_vector",
     "make_remove_birds_vector",
@@ -83,6 +91,11 @@ ENV_IDS: dict[str, tuple[str, str | None]] = {
     ),
     "vformation/AMPCAttack-v0": ("vformation.envs:make_ampc_attack", None),
     "vformation/AttackAMPC-v0": ("vformation.envs:make_attack_ampc", None),
+    "vformation/Energy-v0": (
+        "vformation.envs:make_energy",
+        "vformation_env.registration:make_energy_vector",
+    ),
+    "vformation/AttackEnergy-v0": ("vformation.envs:make_attack_energy", None),
 }
 
 #: id -> the game its entry point plays.
@@ -92,6 +105,8 @@ ID_GAMES: dict[str, str] = {
     "vformation/RandomDisplacement-v0": "random_displacement",
     "vformation/AMPCAttack-v0": "ampc_attack",
     "vformation/AttackAMPC-v0": "ampc_attack",
+    "vformation/Energy-v0": "energy",
+    "vformation/AttackEnergy-v0": "energy",
 }
 
 #: id -> ``max_episode_steps`` of its spec: the budget ``T`` of its default game.
@@ -195,3 +210,8 @@ def make_remove_birds_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv
 def make_random_displacement_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
     """Vector entry point of ``vformation/RandomDisplacement-v0`` (:func:`make_vector_env`)."""
     return make_vector_env("vformation/RandomDisplacement-v0", num_envs, **config)
+
+
+def make_energy_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
+    """Vector entry point of ``vformation/Energy-v0`` (:func:`make_vector_env`)."""
+    return make_vector_env("vformation/Energy-v0", num_envs, **config)

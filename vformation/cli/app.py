@@ -11,6 +11,7 @@ from vformation.smc import Terminated, WorkersLost, sigterm_as_interrupt
 from vformation.warmup import add_warmup_command, ensure_compiled
 
 from .common import PROG
+from .distill import add_distill_command
 from .play import add_play_command
 from .plot import add_plot_command
 from .render import add_render_command
@@ -27,6 +28,7 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_render_command,
     add_plot_command,
     add_warmup_command,
+    add_distill_command,
 ]
 
 #: The entry-point group through which other packages add subcommands: each entry

@@ -61,7 +61,7 @@ SB3_TRUST = (
 _FLOCK_FIELDS = frozenset(f.name for f in fields(FlockConfig))
 #: ``--game``: the short names, then the canonical ones (:mod:`vformation_env.games`).
 GAME_CHOICES = (*GAME_ALIASES, *GAMES)
-_DISPLACEMENT_GAMES = ("random_displacement", "ampc_attack")
+_DISPLACEMENT_GAMES = ("random_displacement", "ampc_attack", "energy")
 
 
 # --------------------------------------------------------------------------- game
@@ -73,7 +73,8 @@ def add_game_arguments(parser: argparse.ArgumentParser) -> None:
         default="rbg",
         choices=GAME_CHOICES,
         help="rbg: remove birds; rdg: random displacements; ampc: AMPC attacker; "
-        "reach: a V from a random flock (default: rbg)",
+        "energy: displacements against the steps out of V and the energy spent "
+        "(docs/games.md); reach: a V from a random flock (default: rbg)",
     )
     g.add_argument(
         "--remove",
@@ -99,6 +100,16 @@ def add_game_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--attack-steps", type=nonnegative_int, help="displacement games (20)")
     g.add_argument("--recovery-steps", type=nonnegative_int, help="displacement games (20)")
+    g.add_argument(
+        "--max-out-of-v",
+        type=nonnegative_int,
+        help="energy: the most counted steps out of V (J >= phi) of a win (30)",
+    )
+    g.add_argument(
+        "--max-energy",
+        type=finite,
+        help="energy: the largest counted sum(UB - 1) of a win, in bird-steps (15)",
+    )
     g.add_argument("--start", choices=("ideal_v", "random_flock"), help="start state")
     g.add_argument("--n-birds", type=positive_int, help="birds in the flock B (7)")
     g.add_argument("--phi", type=finite, help="V-formation threshold: J < phi (1e-3)")
@@ -116,8 +127,9 @@ def add_game_arguments(parser: argparse.ArgumentParser) -> None:
 #: The help of the controller flags in the "players" group of play, smc, render and
 #: plot horizons.
 PLAYER_HELP = {
-    "controller": "ampc (default), mpc, zero, or sb3:PATH (a saved Stable-Baselines3 model; "
-    f"{SB3_TRUST})",
+    "controller": "ampc (default), mpc, zero, distilled (the committed neural controller, "
+    "docs/distill.md), nn:DIR (a neural controller saved by vformation distill), or "
+    f"sb3:PATH (a saved Stable-Baselines3 model; {SB3_TRUST})",
     "preset": "AMPC/MPC search preset: default (one polar + one Cartesian swarm), paper "
     "(the literal search), reference (the authors' C budget, slow)",
     "h_max": "AMPC: largest horizon (5)",
@@ -157,7 +169,8 @@ def add_player_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--attacker",
         help="remove, random, ampc, none, or sb3:PATH (default: the game's own: none for "
-        f"rbg with named birds, random for rdg, ampc for the AMPC game; {SB3_TRUST})",
+        "rbg with named birds, random for rdg and energy, ampc for the AMPC game; "
+        f"{SB3_TRUST})",
     )
     p.add_argument(
         "--attacker-opt",
@@ -302,6 +315,12 @@ def experiment_from_args(args: argparse.Namespace) -> Experiment:
             if not is_displacement:
                 raise UsageError(f"--{flag.replace('_', '-')} is for the displacement games")
             params[key] = value
+    for flag, key in (("max_out_of_v", "max_out_of_v"), ("max_energy", "max_energy")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            if canonical != "energy":
+                raise UsageError(f"--{flag.replace('_', '-')} is for --game energy, not {game}")
+            params[key] = value
     if args.m is not None:
         if is_displacement:
             options["m"] = args.m
@@ -341,6 +360,8 @@ _FLAG_OF = {
     "m": "--m",
     "attack_steps": "--attack-steps",
     "recovery_steps": "--recovery-steps",
+    "max_out_of_v": "--max-out-of-v",
+    "max_energy": "--max-energy",
     "start": "--start",
     "n_birds": "--n-birds",
     "phi": "--phi",

@@ -130,7 +130,16 @@ def _play(args: argparse.Namespace) -> int:
         }
         print_json(out)
         return 0
-    if record.won:
+    if spec.outcome_rule == "budget":  # the energy game: decided on the whole trace
+        trace = game.trace.as_mapping()
+        out_of_v = int(np.count_nonzero(trace["J"] >= phi))
+        energy = float(np.sum(trace["UB"] - 1.0))
+        outcome = (
+            f"{'controller' if record.won else 'attacker'} won: {out_of_v} steps out of a V "
+            f"(limit {spec.out_of_v_budget}), energy {energy:.2f} bird-steps without upwash "
+            f"(limit {spec.energy_budget:g}); final J = {record.final_J:.3e}"
+        )
+    elif record.won:
         outcome = (
             f"controller won: J = {record.final_J:.3e} < phi = {phi:g} at t = {game.steps} "
             f"(convergence {record.duration:g} steps after t = {spec.counted_from})"

@@ -56,7 +56,15 @@ from typing import Any
 
 import numpy as np
 
-from vformation.registry import ATTACKERS, CONTROLLERS, SB3_PREFIX, make_player
+from vformation import registry as _registry
+from vformation.registry import (
+    ATTACKERS,
+    CONTROLLERS,
+    NN_PREFIX,
+    PLAYER_PREFIXES,
+    SB3_PREFIX,
+    make_player,
+)
 from vformation.smc.records import canonical_json
 from vformation_env.config import FlockConfig
 from vformation_env.games import GameSpec, make_game_spec
@@ -141,10 +149,12 @@ def _check_mapping(name: str, value: Any) -> Mapping[str, Any]:
 
 def _check_player(role: str, name: Any) -> str:
     table = CONTROLLERS if role == "controller" else ATTACKERS
-    if not isinstance(name, str) or not (name in table or name.startswith(SB3_PREFIX)):
+    prefixes = PLAYER_PREFIXES if role == "controller" else (SB3_PREFIX,)
+    if not isinstance(name, str) or not (name in table or name.startswith(prefixes)):
+        neural = " or 'nn:PATH' (a saved neural controller)" if role == "controller" else ""
         raise ValueError(
-            f"{role} must be one of {sorted(table)} or 'sb3:PATH' (a saved "
-            f"Stable-Baselines3 model), got {name!r}"
+            f"{role} must be one of {sorted(table)}, 'sb3:PATH' (a saved "
+            f"Stable-Baselines3 model){neural}, got {name!r}"
         )
     return name
 
@@ -163,20 +173,41 @@ PLAYER_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {
 MODEL_DIGEST_KEY = "model_sha256"
 
 
+def _neural_model_files(name: str) -> list[Path] | None:
+    """The files of a neural controller (``"nn:DIR"``, ``"distilled"``, or ``"sb3:DIR"``
+    holding one), or ``None`` when ``name`` names none."""
+    if name == "distilled":
+        folder = _registry.DISTILLED_MODEL
+    elif name.startswith(NN_PREFIX):
+        folder = Path(name[len(NN_PREFIX) :])
+    elif name.startswith(SB3_PREFIX):
+        folder = Path(name[len(SB3_PREFIX) :])
+        if (folder / "model.zip").exists() or not (folder / "model.json").is_file():
+            return None
+    else:
+        return None
+    files = [folder / "model.json", folder / "weights.pt"]
+    return files if all(f.is_file() for f in files) else None
+
+
 def model_digest(name: str) -> str | None:
-    """SHA-256 of the ``model.zip`` and ``config.json`` of an ``"sb3:PATH"`` player.
+    """SHA-256 of a saved model's files: ``model.zip`` and ``config.json`` of an
+    ``"sb3:PATH"`` player, ``model.json`` and ``weights.pt`` of a neural controller
+    (``"nn:DIR"``, ``"distilled"``).
 
     ``None`` for other names and when the files are missing (building the player then
     reports what is missing).
     """
-    if not name.startswith(SB3_PREFIX):
-        return None
-    from agents.sb3 import resolve_model_path
+    files: list[Path] | None = _neural_model_files(name)
+    if files is None:
+        if not name.startswith(SB3_PREFIX):
+            return None
+        from agents.sb3 import resolve_model_path
 
-    try:
-        files = resolve_model_path(name[len(SB3_PREFIX) :])
-    except ValueError:
-        return None
+        try:
+            files = resolve_model_path(name[len(SB3_PREFIX) :])
+        except ValueError:
+            return None
     stats = tuple((str(f.resolve()), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
     return _digest_files(stats)
 
@@ -220,11 +251,13 @@ def default_attacker(spec: GameSpec) -> str:
 
     ``"none"`` in a removal game whose birds are named (the removal is part of the game)
     and in ``reach``; ``"remove"`` in a removal game without named birds; ``"random"``
-    in the random displacement game; ``"ampc"`` in the AMPC game.
+    in the random displacement game and in the energy game (its planning attacker,
+    ``"ampc"``, is chosen by name: ``docs/games.md``); ``"ampc"`` in the AMPC game.
     """
     if spec.removal_by_attacker:
         return "remove"
-    return {"random_displacement": "random", "ampc_attack": "ampc"}.get(spec.name, "none")
+    defaults = {"random_displacement": "random", "ampc_attack": "ampc", "energy": "random"}
+    return defaults.get(spec.name, "none")
 
 
 def _auto_label(spec: GameSpec) -> str:
@@ -238,6 +271,11 @@ def _auto_label(spec: GameSpec) -> str:
     if spec.name in ("random_displacement", "ampc_attack"):
         short = "RDG" if spec.name == "random_displacement" else "AMPC"
         return f"{short} M={spec.displacement_bound:.2f} R={spec.displaced_per_step}"
+    if spec.name == "energy":
+        return (
+            f"Energy M={spec.displacement_bound:.2f} R={spec.displaced_per_step} "
+            f"K={spec.out_of_v_budget} E={spec.energy_budget:g}"
+        )
     return f"{spec.name} m={spec.max_steps}"
 
 
@@ -251,10 +289,11 @@ class Experiment:
     game : str, default "remove_birds"
         A game of :func:`vformation_env.games.make_game_spec`: ``"remove_birds"``
         (``"rbg"``), ``"random_displacement"`` (``"rdg"``), ``"ampc_attack"``
-        (``"ampc"``) or ``"reach"``. Stored under its canonical name.
+        (``"ampc"``), ``"energy"`` or ``"reach"``. Stored under its canonical name.
     params : dict, optional
         The game's parameters (``removed``, ``n_remove``, ``m`` for RBG; ``M``, ``R``,
-        ``attack_steps``, ``recovery_steps`` for the displacement games; ``start``).
+        ``attack_steps``, ``recovery_steps`` for the displacement games, and
+        ``max_out_of_v``, ``max_energy`` for the energy game; ``start``).
         Stored as the game resolved them: every field, defaults included.
     flock : dict, optional
         :class:`~vformation_env.config.FlockConfig` fields (``n_birds``, ``phi``,

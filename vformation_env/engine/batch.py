@@ -106,8 +106,8 @@ class FlockBatch:
 
     Notes
     -----
-    The named arrays are views of two packed arrays, ``ints`` (int64 ``(K, 7)``) and
-    ``floats`` (``(K, 7)``), which is what the compiled step reads and writes; their
+    The named arrays are views of two packed arrays, ``ints`` (int64 ``(K, 8)``) and
+    ``floats`` (``(K, 8)``), which is what the compiled step reads and writes; their
     columns are named in :mod:`vformation_env.engine.layout`. Per flock,
     :meth:`step_result`, :meth:`won`, :meth:`outcome` and :meth:`observe` read them by
     name.
@@ -177,6 +177,9 @@ class FlockBatch:
         self.ipar[L.ATT_NORMALIZED] = attacker_agent and normalized
         self.ipar[L.ATT_ROTATED] = attacker_agent and relative
         self.ipar[L.RELATIVE] = relative
+        self.ipar[L.OUTCOME_RULE] = L.RULE_BUDGET if spec.outcome_rule == "budget" else L.RULE_REACH
+        self.ipar[L.MAX_OUT_OF_V] = spec.out_of_v_budget
+        self.fpar[L.MAX_ENERGY] = spec.energy_budget
         self.relative = relative
         self._attack_window = spec.attack_window
         self._n_disp = spec.displaced_per_step

@@ -68,6 +68,31 @@ def outcome_of(t, j_val, counted_from, max_steps, phi):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def budget_count(k, t, j_val, ub, ints, floats, ipar, phi):
+    """Add ``s_t`` to flock ``k``'s out-of-V count and energy if ``t`` is counted."""
+    if ipar[L.COUNTED_FROM] <= t and t <= ipar[L.MAX_STEPS]:
+        if j_val >= phi:
+            ints[k, L.OUT_OF_V] += 1
+        floats[k, L.ENERGY] += ub - 1.0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def budget_step(k, t, j_val, ub, ints, floats, fpar, ipar):
+    """The energy game's outcome rule at step ``t >= 1`` (``docs/games.md``): counts
+    ``s_t``, then decides at the step budget: :data:`~.layout.WON` iff at most
+    ``MAX_OUT_OF_V`` counted steps had ``J >= phi`` and the counted energy is at most
+    ``MAX_ENERGY``; :data:`~.layout.STALLED` if ``J`` is undefined."""
+    if not math.isfinite(j_val):
+        return L.STALLED
+    budget_count(k, t, j_val, ub, ints, floats, ipar, fpar[L.PHI])
+    if t < ipar[L.MAX_STEPS]:
+        return L.RUNNING
+    if ints[k, L.OUT_OF_V] <= ipar[L.MAX_OUT_OF_V] and floats[k, L.ENERGY] <= fpar[L.MAX_ENERGY]:
+        return L.WON
+    return L.LOST
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def view_phase(t, attack_window, removal_due):
     """The phase the players see at step ``t``."""
     if removal_due:
@@ -143,14 +168,24 @@ def score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch):
     floats[k, L.UB] = ub
     t = ints[k, L.STEP]
     bonus = fpar[L.BONUS]
-    outcome = outcome_of(t, j_new, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI])
+    if ipar[L.OUTCOME_RULE] == L.RULE_BUDGET:
+        outcome = budget_step(k, t, j_new, ub, ints, floats, fpar, ipar)
+    else:
+        outcome = outcome_of(t, j_new, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI])
     if outcome == L.STALLED:
         ints[k, L.OUTCOME] = L.STALLED
         floats[k, L.REWARD] = -bonus
         ints[k, L.TERMINATED] = 1
         return
     r = change_reward(fpar[L.LOG_SCALE], j_old, j_new)
-    if outcome == L.WON:
+    if outcome == L.WON and ipar[L.OUTCOME_RULE] == L.RULE_BUDGET:
+        # decided at the step budget: the game ends like a spent budget (truncated);
+        # its "convergence step" is the counted steps spent out of V
+        ints[k, L.OUTCOME] = L.WON
+        ints[k, L.CONVERGENCE] = ints[k, L.OUT_OF_V]
+        r += bonus
+        ints[k, L.TRUNCATED] = 1
+    elif outcome == L.WON:
         ints[k, L.OUTCOME] = L.WON
         ints[k, L.CONVERGENCE] = t - ipar[L.COUNTED_FROM]
         r += bonus
@@ -284,7 +319,13 @@ def refresh(pos, vel, alive, ints, floats, pending, idx, fpar, ipar, rel):
         floats[k, L.CV] = cv
         floats[k, L.UB] = ub
         t = ints[k, L.STEP]
-        if not pending[k]:
+        if ipar[L.OUTCOME_RULE] == L.RULE_BUDGET:
+            # the start state (or what a removal left) is the first counted row
+            ints[k, L.OUT_OF_V] = 0
+            floats[k, L.ENERGY] = 0.0
+            if not pending[k]:
+                budget_count(k, t, j_val, ub, ints, floats, ipar, fpar[L.PHI])
+        elif not pending[k]:
             if outcome_of(t, j_val, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI]) == L.WON:
                 ints[k, L.OUTCOME] = L.WON
                 ints[k, L.CONVERGENCE] = t - ipar[L.COUNTED_FROM]

@@ -7,19 +7,28 @@ alike (numba reads a module's integer constants as compile-time constants).
 =================  ========  ==========================================================
 array              shape     fields
 =================  ========  ==========================================================
-``ints``           (K, 7)    :data:`STEP` ``t``, :data:`OUTCOME` (an outcome code),
+``ints``           (K, 8)    :data:`STEP` ``t``, :data:`OUTCOME` (an outcome code),
                              :data:`CONVERGENCE` (the win's step in the counted window,
                              -1 until won), :data:`TOTAL_COLLISIONS`,
                              :data:`COLLISIONS` (of the last step), :data:`TERMINATED`,
-                             :data:`TRUNCATED` (flags of the last step)
-``floats``         (K, 7)    :data:`J`, :data:`VM`, :data:`CV`, :data:`UB` (the current
+                             :data:`TRUNCATED` (flags of the last step),
+                             :data:`OUT_OF_V` (counted steps with ``J >= phi`` so far)
+``floats``         (K, 8)    :data:`J`, :data:`VM`, :data:`CV`, :data:`UB` (the current
                              state's fitness), :data:`REWARD` (controller, last step),
                              :data:`FRAME_COS`, :data:`FRAME_SIN` (the relative view's
-                             heading)
-``fpar``           (11,)     the game's real constants: :data:`RHO` ... :data:`LOG_SCALE`
-``ipar``           (10,)     the game's timing and the sides' action modes:
-                             :data:`N_DISPLACED` ... :data:`HAS_DISP`
+                             heading), :data:`ENERGY` (``UB - 1`` summed over the
+                             counted steps so far)
+``fpar``           (12,)     the game's real constants: :data:`RHO` ... :data:`MAX_ENERGY`
+``ipar``           (12,)     the game's timing, the sides' action modes and the outcome
+                             rule: :data:`N_DISPLACED` ... :data:`MAX_OUT_OF_V`
 =================  ========  ==========================================================
+
+Outcome rules (``ipar[OUTCOME_RULE]``): :data:`RULE_REACH`, the paper's (won at the
+first counted step with ``J < phi``), or :data:`RULE_BUDGET`, the energy game's
+(``docs/games.md``): decided at the step budget, won iff at most ``MAX_OUT_OF_V``
+counted steps had ``J >= phi`` and the counted ``sum(UB - 1)`` is at most
+``MAX_ENERGY``. :data:`OUT_OF_V` and :data:`ENERGY` are kept by the budget rule only
+(zero under the reach rule).
 """
 
 from __future__ import annotations
@@ -27,7 +36,8 @@ from __future__ import annotations
 # ---------------------------------------------------------------- outcome codes
 #: ``ints[k, OUTCOME]``: the game goes on.
 RUNNING = 0
-#: The controller reached ``J < phi`` at a counted step.
+#: The controller reached ``J < phi`` at a counted step (budget rule: it kept within
+#: both budgets up to the step budget).
 WON = 1
 #: The budget is spent without a win.
 LOST = 2
@@ -44,7 +54,8 @@ TOTAL_COLLISIONS = 3
 COLLISIONS = 4
 TERMINATED = 5
 TRUNCATED = 6
-N_INTS = 7
+OUT_OF_V = 7  # budget rule: counted steps with J >= phi so far
+N_INTS = 8
 
 # ---------------------------------------------------------------- floats[k, ...]
 J = 0
@@ -54,7 +65,8 @@ UB = 3
 REWARD = 4
 FRAME_COS = 5
 FRAME_SIN = 6
-N_FLOATS = 7
+ENERGY = 7  # budget rule: sum of UB - 1 over the counted steps so far
+N_FLOATS = 8
 
 # ---------------------------------------------------------------- fpar[...]
 RHO = 0
@@ -68,7 +80,8 @@ BOUND_M = 7  # M, the largest displacement
 PHI = 8
 BONUS = 9
 LOG_SCALE = 10  # the reward mode: LOG_J_SCALE for "log_j", 0 for "j"
-N_FPAR = 11
+MAX_ENERGY = 11  # budget rule: the largest counted sum(UB - 1) of a win
+N_FPAR = 12
 
 # ---------------------------------------------------------------- ipar[...]
 N_DISPLACED = 0  # R, birds displaced per attack step
@@ -81,7 +94,15 @@ ATT_NORMALIZED = 6
 ATT_ROTATED = 7
 RELATIVE = 8  # compute the relative view after each step
 HAS_DISP = 9  # this step has displacement requests
-N_IPAR = 10
+OUTCOME_RULE = 10  # RULE_REACH or RULE_BUDGET
+MAX_OUT_OF_V = 11  # budget rule: the most counted steps with J >= phi of a win
+N_IPAR = 12
+
+# ---------------------------------------------------------------- outcome rules
+#: Won at the first counted step with ``J < phi`` (the paper's games).
+RULE_REACH = 0
+#: Decided at the step budget by the out-of-V and energy budgets (the energy game).
+RULE_BUDGET = 1
 
 # the clock of a flock at its start (STEP .. TRUNCATED)
-START_INTS = (0, RUNNING, -1, 0, 0, 0, 0)
+START_INTS = (0, RUNNING, -1, 0, 0, 0, 0, 0)
