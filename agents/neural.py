@@ -55,6 +55,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
         "torch)"
     ) from exc
 
+from agents.neural_numpy import PolicyInference, compile_policy
 from vformation_env.games import GameSpec
 from vformation_env.players import (
     PHASE_ATTACK,
@@ -523,14 +524,27 @@ def load_policy(path: str | os.PathLike[str]) -> tuple[_Policy, dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------ player
-def act_policy(policy: _Policy, observation: Observation, spec: GameSpec) -> NDArray[np.float64]:
+def act_policy(
+    policy: _Policy | PolicyInference, observation: Observation, spec: GameSpec
+) -> NDArray[np.float64]:
     """A policy's accelerations ``(B, 2)`` for one full observation of game ``spec``
-    (zero at the removal move)."""
+    (zero at the removal move): through torch for a policy, through NumPy for its
+    :func:`~agents.neural_numpy.compile_policy` (what :class:`NeuralController` plays)."""
     pos, vel, alive, step, phase = unpack_observation(observation)
     if pos.ndim != 2 or pos.shape[1] != 2 or vel.shape != pos.shape or alive.shape != pos.shape[:1]:
         raise ValueError(f"pos, vel must be (B, 2) and alive (B,), got {pos.shape}, {alive.shape}")
     if phase == PHASE_REMOVE:
         return np.zeros_like(pos)
+    if isinstance(policy, PolicyInference):
+        acc = policy(
+            pos[None],
+            vel[None],
+            alive[None],
+            [step / spec.max_steps],
+            [1.0 if phase == PHASE_ATTACK else 0.0],
+            float(spec.flock.rho),
+        )[0]
+        return np.array(acc, dtype=np.float64)
     inputs = as_tensors(
         pos[None],
         vel[None],
@@ -564,6 +578,9 @@ class NeuralController(ScriptedPlayer):
     -----
     ``act`` returns accelerations ``(B, 2)`` and ``{"horizon": 0}``; zero at the
     removal move. The policy is deterministic, so ``reset`` has nothing to seed.
+    ``act`` runs the NumPy copy of the policy (:attr:`inference`,
+    :mod:`agents.neural_numpy`), which agrees with the torch ``forward`` to float32
+    rounding and takes a fraction of its time.
     """
 
     role = "controller"
@@ -599,10 +616,12 @@ class NeuralController(ScriptedPlayer):
                 f"has {n_birds} (a per_bird model plays any B)"
             )
         self.spec = spec
+        # torch trains; NumPy plays: one decision in a fraction of torch's overhead
+        self.inference = compile_policy(self.policy)
 
     def act(self, observation: Observation) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Accelerations ``(B, 2)`` for a full observation, and ``{"horizon": 0}``."""
-        return act_policy(self.policy, observation, self.spec), {"horizon": 0}
+        return act_policy(self.inference, observation, self.spec), {"horizon": 0}
 
     def __repr__(self) -> str:
         return f"NeuralController({str(self.path)!r}, arch={self.policy.arch!r})"

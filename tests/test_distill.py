@@ -31,6 +31,7 @@ from agents.neural import (  # noqa: E402
     build_policy,
     save_policy,
 )
+from agents.neural_numpy import compile_policy  # noqa: E402
 from agents.simple import ZeroController  # noqa: E402
 from vformation.cli import main  # noqa: E402
 from vformation.experiments import Experiment  # noqa: E402
@@ -208,7 +209,9 @@ def test_saved_model_plays_the_same_game_everywhere(trained, monkeypatch):
     a = NeuralController(path, RBG2)
     b = registry.make_controller(f"nn:{path}", RBG2)
     obs = observe_start(RBG2, seed)
-    np.testing.assert_array_equal(a.act(obs)[0], act_policy(policy, obs, RBG2))
+    # the controller plays the NumPy copy: float32 rounding away from torch's forward
+    np.testing.assert_allclose(a.act(obs)[0], act_policy(policy, obs, RBG2), rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(a.act(obs)[0], act_policy(compile_policy(policy), obs, RBG2))
     game_a = play_match(RBG2, a, seed=seed)
     game_b = play_match(RBG2, b, seed=seed)
     assert game_a.J == game_b.J and game_a.steps == game_b.steps
@@ -229,6 +232,22 @@ def test_saved_model_plays_the_same_game_everywhere(trained, monkeypatch):
     record = play_experiment(config, 3, 7)
     again = play_match(RBG2, NeuralController(path, RBG2), seed=game_seed_sequence(7, 3))
     assert record.final_J == again.final_J and record.steps == again.steps
+
+
+@pytest.mark.parametrize("arch", ["per_bird", "flat"])
+def test_numpy_inference_equals_the_torch_forward(arch):
+    torch.manual_seed(1)
+    policy = build_policy(arch, 7, hidden=16)
+    rng = np.random.default_rng(5)
+    pos = rng.normal(size=(6, 7, 2)) * 3
+    vel = rng.normal(size=(6, 7, 2)) * 0.3 + [0.0, 1.0]
+    alive = rng.random((6, 7)) > 0.2
+    t_frac, attacking = rng.random(6), (rng.random(6) > 0.5).astype(float)
+    with torch.inference_mode():
+        want = policy(*as_tensors(pos, vel, alive, t_frac, attacking), rho=1.0).numpy()
+    got = compile_policy(policy)(pos, vel, alive, t_frac, attacking, 1.0)
+    assert got.shape == want.shape and np.abs(want).max() > 1e-3
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
 
 
 def test_neural_players_through_the_cli_and_their_digest_in_the_config(trained, tmp_path, capsys):
