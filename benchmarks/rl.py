@@ -31,8 +31,11 @@ before and after):
   ``FlockVectorEnv`` of the largest ``K`` (no SB3 adapter).
 * Seconds per action: a trained :class:`agents.sb3.SB3Player` (the first
   ``results/rl/*/model.zip``, else a freshly initialised PPO policy: the cost does not
-  depend on the weights) against the AMPC and MPC controllers, on the RBG (bird 2)
-  start state and on an RDG attack step.
+  depend on the weights) and the distilled neural controller
+  (:class:`agents.neural.NeuralController`: the committed ``distilled`` model, else
+  freshly initialised per-bird and flat policies) against the AMPC and MPC
+  controllers, on the RBG (bird 2) start state and on an RDG attack step. Target for
+  the distilled controller: at most 1 ms a decision on one core.
 """
 
 from __future__ import annotations
@@ -53,11 +56,12 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import vformation_env  # noqa: F401
+from agents.neural import ARCHITECTURES, NeuralController, build_policy, save_policy
 from agents.sb3 import SB3Player
 from train.config import TrainConfig, algo_defaults
 from train.training import TimeoutBootstrap, make_model, train
 from train.vec_env import make_vec_env
-from vformation.registry import make_player
+from vformation.registry import DISTILLED_MODEL, make_player
 from vformation_env.games import Game, make_game_spec
 from vformation_env.match import observe
 
@@ -186,6 +190,18 @@ def _model_path(tmp: Path) -> Path:
     return tmp / "model.zip"
 
 
+def _neural_models(tmp: Path) -> dict[str, Path]:
+    """The committed distilled model if there is one, else freshly initialised per-bird
+    (width 64) and flat (width 256) policies: a decision's cost does not depend on the
+    weights."""
+    if (DISTILLED_MODEL / "model.json").is_file():
+        return {"committed": DISTILLED_MODEL}
+    out = {}
+    for arch in ARCHITECTURES:
+        out[arch] = save_policy(build_policy(arch, 7), tmp / f"neural_{arch}", rho=1.0)
+    return out
+
+
 def _seconds_per_action(player: Any, obs: dict[str, Any], repeats: int) -> float:
     player.reset(seed=0)
     player.act(obs)
@@ -197,6 +213,8 @@ def _seconds_per_action(player: Any, obs: dict[str, Any], repeats: int) -> float
 
 def _action_costs(tmp: Path, quick: bool) -> tuple[str, dict[str, dict[str, float]]]:
     model = _model_path(tmp)
+    neural = _neural_models(tmp)
+    n_neural = 500 if not quick else 50
     out: dict[str, dict[str, float]] = {}
     cases = {
         "RBG bird 2, t=0": (make_game_spec("rbg", removed=(2,)), 0),
@@ -213,6 +231,10 @@ def _action_costs(tmp: Path, quick: bool) -> tuple[str, dict[str, dict[str, floa
         obs = observe(game)
         players = {
             "sb3 (PPO MlpPolicy)": (SB3Player(model, spec), 2000 if not quick else 200),
+            **{
+                f"distilled ({arch}, NumPy)": (NeuralController(path, spec), n_neural)
+                for arch, path in neural.items()
+            },
             "ampc (default)": (make_player("controller", "ampc", spec), 3 if not quick else 1),
             "mpc (horizon 1)": (make_player("controller", "mpc", spec), 5 if not quick else 1),
         }
@@ -330,6 +352,13 @@ def main(argv: list[str] | None = None) -> int:
             cells = ", ".join(f"{k}: {v * 1e3:.3g} ms" for k, v in row.items())
             sb3 = row["sb3 (PPO MlpPolicy)"]
             print(f"  {case}: {cells}; AMPC/SB3 = {row['ampc (default)'] / sb3:.0f}x")
+            for name, seconds in row.items():
+                if name.startswith("distilled"):
+                    met = "met" if seconds <= 1e-3 else "not met"
+                    print(
+                        f"    {name}: AMPC/distilled = {row['ampc (default)'] / seconds:.0f}x; "
+                        f"target <= 1 ms a decision: {met}"
+                    )
     if args.json:
         data = {
             "load_before": load_before,
