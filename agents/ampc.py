@@ -29,6 +29,12 @@ Search presets (:data:`agents.planning.PRESETS`; docs/ampc.md has the measuremen
                paper is ambiguous": the PSO encoding; measured in docs/ampc.md).
 =============  =====================================================================
 
+In the heading game (``docs/games.md``) the controller's objective is ``J + w *
+dev^2`` (``w = spec.heading_penalty``, ``dev`` the flock's heading deviation in
+radians from the mission heading, the heading it observes at ``t = 0``): the plans'
+``J_hat`` and the level ``l`` both use it, so Algorithm 1's test compares like with
+like. With ``w = 0`` (every paper game) nothing changes.
+
 All three adapt the PSO inertia after every iteration (``adapt_inertia_on_stall``,
 measured in docs/ampc.md). Any preset field can be overridden by keyword.
 """
@@ -53,7 +59,7 @@ from vformation_env.players import (
     unpack_observation,
 )
 
-__all__ = ["AMPCController", "LevelSchedule", "MPCController"]
+__all__ = ["AMPCController", "LevelSchedule", "MPCController", "heading_deviation"]
 
 
 class LevelSchedule:
@@ -141,6 +147,9 @@ class AMPCController(ScriptedPlayer):
         Step budget of Algorithm 1; ``spec.max_steps`` when omitted.
     phi : float, optional
         V threshold and PSO objective limit; ``spec.flock.phi`` when omitted.
+    heading_weight : float, optional
+        ``w >= 0`` of the heading term (see the module docstring);
+        ``spec.heading_penalty`` (0 except in the heading game) when omitted.
     **search
         Overrides of :class:`~agents.planning.SearchPreset` fields, e.g.
         ``encodings=("cartesian",)``, ``warm_start=True``,
@@ -179,6 +188,7 @@ class AMPCController(ScriptedPlayer):
         beta: float | None = None,
         m: int | None = None,
         phi: float | None = None,
+        heading_weight: float | None = None,
         **search: Any,
     ) -> None:
         super().__init__()
@@ -189,8 +199,10 @@ class AMPCController(ScriptedPlayer):
         self.h_max = check_int("h_max", h_max, low=1)
         self.m = check_int("m", spec.max_steps if m is None else m, low=1)
         self.phi = check_real("phi", spec.flock.phi if phi is None else phi, low=0.0, low_open=True)
+        weight = spec.heading_penalty if heading_weight is None else heading_weight
+        self.heading_weight = check_real("heading_weight", weight, low=0.0)
         self.preset = get_preset(preset, beta=beta, **search)
-        self.planner = ControlPlanner(self.config, self.preset, self.phi)
+        self.planner = ControlPlanner(self.config, self.preset, self.phi, self.heading_weight)
         self.levels = LevelSchedule(self.phi, self.m)
         self._previous: NDArray[np.float64] | None = None
         self._last_t: int | None = None
@@ -221,8 +233,14 @@ class AMPCController(ScriptedPlayer):
             # a new game without reset(): start the levels and the warm start afresh
             self.levels.reset()
             self._previous = None
+        new_game = t == 0 or self._last_t is None or t <= self._last_t
+        if self.heading_weight > 0.0 and np.any(alive) and new_game:
+            # the mission heading: the flock's heading when the controller first sees it
+            self.planner.mission = tuple(vel[alive].sum(axis=0).tolist())
         self._last_t = t
         j_now = float(_fitness(pos, vel, alive, self.config))
+        if self.heading_weight > 0.0 and np.any(alive):
+            j_now += self.heading_weight * heading_deviation(vel, alive, self.planner.mission) ** 2
         self.levels.observe(t, j_now)
         info: dict[str, Any] = {
             "horizon": 0,
@@ -265,7 +283,9 @@ class AMPCController(ScriptedPlayer):
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(preset={self.preset.name!r}, h_max={self.h_max}, "
-            f"m={self.m}, phi={self.phi})"
+            f"m={self.m}, phi={self.phi}"
+            + (f", heading_weight={self.heading_weight}" if self.heading_weight else "")
+            + ")"
         )
 
 
@@ -277,7 +297,7 @@ class MPCController(AMPCController):
     spec : GameSpec
     horizon : int, default 1
         The horizon of every planning call, ``>= 1``.
-    preset, beta, m, phi, **search
+    preset, beta, m, phi, heading_weight, **search
         As for :class:`AMPCController`.
     """
 
@@ -289,10 +309,14 @@ class MPCController(AMPCController):
         beta: float | None = None,
         m: int | None = None,
         phi: float | None = None,
+        heading_weight: float | None = None,
         **search: Any,
     ) -> None:
         horizon = check_int("horizon", horizon, low=1)
-        super().__init__(spec, preset=preset, h_max=horizon, beta=beta, m=m, phi=phi, **search)
+        super().__init__(
+            spec, preset=preset, h_max=horizon, beta=beta, m=m, phi=phi,
+            heading_weight=heading_weight, **search,
+        )  # fmt: skip
         self.horizon = horizon
 
     def _horizons(self) -> range:
@@ -310,6 +334,16 @@ class MPCController(AMPCController):
             f"MPCController(horizon={self.horizon}, preset={self.preset.name!r}, m={self.m}, "
             f"phi={self.phi})"
         )
+
+
+def heading_deviation(
+    vel: NDArray[np.float64], alive: NDArray[np.bool_], mission: tuple[float, float]
+) -> float:
+    """Angle in radians, in ``(-pi, pi]``, from the direction ``mission`` to the mean
+    velocity of the birds ``alive`` (``vel`` ``(B, 2)``)."""
+    sx, sy = vel[alive].sum(axis=0).tolist()
+    mc, ms = mission
+    return math.atan2(mc * sy - ms * sx, mc * sx + ms * sy)
 
 
 def _fitness(pos: NDArray, vel: NDArray, alive: NDArray[np.bool_], config) -> float:

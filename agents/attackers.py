@@ -22,6 +22,13 @@ docs/ampc.md and tested):
   the lower index). The norms are the bird-choice scores, so PSO picks the birds and
   their displacements in one continuous search over ``2 B h`` variables, and every
   ``R``-sparse displacement with magnitudes ``<= M`` is reachable.
+* **The heading game.** There (``spec.outcome_rule == "heading"``, ``docs/games.md``)
+  the attacker plans with the heading attack of :mod:`agents.objectives`
+  (``turn=True``): it maximises the controller's predicted incentive to turn the flock
+  further from the mission heading (the heading at ``t = 0``), assuming the game's
+  controller weight ``spec.heading_penalty``. Its level rule: horizons grow until a
+  plan's predicted gain is positive (the controller is predicted to turn), or
+  ``h = h_max``.
 * **Levels.** The mirror of Algorithm 1 on a rising ``J``: at attack step ``t`` the
   level is ``l = J(s_t)`` of the observed state and the threshold is
   ``Delta = max(l, phi) / (W - t)`` with ``W`` the attack window; horizons
@@ -312,6 +319,10 @@ class AMPCAttacker(ScriptedPlayer):
         Floor of the level threshold (``spec.flock.phi``).
     R, M : optional
         Overrides of ``spec.displaced_per_step`` and ``spec.displacement_bound``.
+    turn : bool, optional
+        Plan the heading attack (maximise the controller's incentive to turn) instead
+        of maximising ``J``; the game's choice (``spec.outcome_rule == "heading"``)
+        when omitted.
     **search
         Overrides of :class:`~agents.planning.SearchPreset` fields.
 
@@ -336,11 +347,14 @@ class AMPCAttacker(ScriptedPlayer):
         phi: float | None = None,
         R: int | None = None,
         M: float | None = None,
+        turn: bool | None = None,
         **search: Any,
     ) -> None:
         super().__init__()
         if not isinstance(spec, GameSpec):
             raise ValueError(f"spec must be a GameSpec, got {type(spec).__name__}")
+        if turn is not None and not isinstance(turn, bool):
+            raise ValueError(f"turn must be a bool or None, got {turn!r}")
         self.spec = spec
         n_birds = spec.flock.n_birds
         self.h_max = check_int("h_max", h_max, low=1)
@@ -354,12 +368,16 @@ class AMPCAttacker(ScriptedPlayer):
             # the controller presets' limits are J targets; the attacker has none
             base = base.replace(objective_limit=None)
         self.preset = base
-        self.planner = AttackPlanner(spec.flock, self.preset, max(self.R, 1), self.M)
+        #: the heading attack (the heading game): the controller's incentive to turn
+        self.turn = spec.outcome_rule == "heading" if turn is None else turn
+        self.planner = AttackPlanner(
+            spec.flock, self.preset, max(self.R, 1), self.M, self.turn, spec.heading_penalty
+        )
         self._previous: NDArray[np.float64] | None = None
         self._last_t: int | None = None
 
     def reset(self, seed: int | np.random.SeedSequence | None = None) -> None:
-        """New game: forget the warm-start plan; reseed."""
+        """New game: forget the warm-start plan and the mission heading; reseed."""
         super().reset(seed)
         self._previous = None
         self._last_t = None
@@ -376,8 +394,12 @@ class AMPCAttacker(ScriptedPlayer):
         zero = np.zeros_like(pos)
         if phase != PHASE_ATTACK or self.R == 0 or self.M == 0.0 or not np.any(alive):
             return zero, {"horizon": 0, "birds": []}
+        new_game = self._last_t is None or t <= self._last_t
         if self._last_t is not None and t <= self._last_t:
             self._previous = None  # a new game without reset()
+        if self.turn and new_game:
+            # the mission heading: the flock's when the attacker first sees it (t = 0)
+            self.planner.mission = tuple(vel[alive].sum(axis=0).tolist())
         self._last_t = t
         level = float(
             fitness_unchecked(
@@ -399,14 +421,16 @@ class AMPCAttacker(ScriptedPlayer):
             info["pso_iterations"] += plan.iterations
             info["evaluations"] += plan.evaluations
             info["horizons_tried"].append(h)
-            if -plan.value - level > delta:
+            if (plan.value < 0.0) if self.turn else (-plan.value - level > delta):
                 break
         assert plan is not None
         self._previous = plan.vectors
         disp = plan.vectors[0].copy()
+        if self.turn:
+            info["predicted_gain"] = -plan.value
         info.update(
             horizon=plan.horizon,
-            predicted_J=-plan.value,
+            predicted_J=math.nan if self.turn else -plan.value,
             encoding=plan.encoding,
             birds=np.flatnonzero(np.any(disp != 0.0, axis=1)).tolist(),
         )
@@ -415,5 +439,5 @@ class AMPCAttacker(ScriptedPlayer):
     def __repr__(self) -> str:
         return (
             f"AMPCAttacker(preset={self.preset.name!r}, h_max={self.h_max}, R={self.R}, "
-            f"M={self.M}, m={self.m})"
+            f"M={self.M}, m={self.m}" + (", turn=True" if self.turn else "") + ")"
         )

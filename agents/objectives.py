@@ -30,6 +30,20 @@ displacements that keep the flock out of a V at every planned step (it wins only
 counted step is a V). No collision term: collisions are the attacker's gain, not a
 constraint.
 
+Heading (the heading game, ``docs/games.md``). With a heading weight ``w > 0`` the
+controller scores ``min over tau of (J(s_tau) + w * dev(s_tau)^2)``, ``dev`` the angle
+in radians from the mission heading to the planned flock's mean velocity. The attacker
+with ``turn=True`` (:data:`TURN_ANGLES`) scores its plan by the controller's incentive
+to turn the flock further from the mission: displacements move positions only, so the
+heading changes only through the controller's response, which the attacker predicts by
+a rigid turn of the flock's velocities. At each planned state it compares ``C(0)``
+with ``C(alpha)``, ``C(alpha) = J(s_tau with every velocity turned by alpha) +
+w * (dev + alpha)^2``, for the angles ``alpha`` of :data:`TURN_ANGLES` that increase
+``|dev|`` (both signs while ``dev = 0``), and the plan's value is ``-max over tau and
+alpha of (C(0) - C(alpha))``: a positive gain means the controller's own objective
+prefers turning away. With ``w = 0`` and ``turn=False`` (every paper game) no heading
+arithmetic runs.
+
 The whole swarm is evaluated in one compiled call, a chunk of
 :data:`~vformation_env.lanes.LANES` plans at a time with one plan per SIMD lane: the
 decoding, the dynamics (the operations of
@@ -67,6 +81,7 @@ __all__ = [
     "CARTESIAN",
     "ENCODINGS",
     "POLAR",
+    "TURN_ANGLES",
     "AttackProblem",
     "ControlProblem",
     "attack_objective",
@@ -80,6 +95,10 @@ POLAR = "polar"
 CARTESIAN = "cartesian"
 ENCODINGS = (POLAR, CARTESIAN)
 _TWO_PI = 2.0 * math.pi
+#: The turns (radians, one side; the other side is their negatives) by which the
+#: heading attacker predicts the controller may turn the flock in one response:
+#: 5, 10 and 20 degrees (``docs/games.md``, "Heading").
+TURN_ANGLES = (math.radians(5.0), math.radians(10.0), math.radians(20.0))
 
 
 def _check_encoding(encoding: str) -> bool:
@@ -107,8 +126,9 @@ def _lane_arrays(n_birds, alive):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _control_kernel(
-    X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max, d_min, out
-):  # pragma: no cover - compiled
+    X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max, d_min,
+    hw, mc, ms, out,
+):  # fmt: skip  # pragma: no cover - compiled
     # A chunk of plans at a time, one plan per lane: decoding, the dynamics
     # (step_inplace), the collision test (state_collides) and the fitness all run as
     # loops over lanes that LLVM vectorises. Same operations as the scalar kernels,
@@ -126,6 +146,7 @@ def _control_kernel(
     xt = np.empty((n_vars, LANES))
     acc = np.empty((3, n_fly, LANES))  # decoded accelerations (x, y, squared norm)
     best = np.empty(LANES)
+    scored = np.empty(LANES)  # the heading game's lowest J + hw dev^2
     bad = np.empty(LANES)  # 1.0: the plan collides or stops a bird
     for c0 in range(0, n_part, LANES):
         n = min(LANES, n_part - c0)
@@ -145,6 +166,7 @@ def _control_kernel(
                 spd[i, k] = s0
         for k in range(n):
             best[k] = math.inf
+            scored[k] = math.inf
             bad[k] = 0.0
         for tau in range(horizon):
             base = 2 * tau * n_fly
@@ -161,8 +183,27 @@ def _control_kernel(
                 j_val = terms[0, k]
                 bad[k] = 1.0 if j_val == math.inf else bad[k]  # a bird at zero speed
                 best[k] = min(best[k], j_val)
+            if hw > 0.0:  # the heading game: J + w dev^2 (no arithmetic otherwise)
+                for k in range(n):
+                    dev = _lane_deviation(vx, vy, members, k, mc, ms)
+                    scored[k] = min(scored[k], terms[0, k] + hw * dev * dev)
+        if hw > 0.0:
+            for k in range(n):
+                best[k] = scored[k]
         for k in range(n):
             out[c0 + k] = math.inf if bad[k] > 0.0 else best[k]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _lane_deviation(vx, vy, members, k, mc, ms):  # pragma: no cover - compiled
+    """Angle (radians) from the mission heading ``(mc, ms)`` to lane ``k``'s mean
+    velocity."""
+    sx = 0.0
+    sy = 0.0
+    for a in range(members.shape[0]):
+        sx += vx[members[a], k]
+        sy += vy[members[a], k]
+    return math.atan2(mc * sy - ms * sx, mc * sx + ms * sy)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -199,8 +240,9 @@ def _lane_collides(pos, px, py, i, j, n, d_min, bad):  # pragma: no cover - comp
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _attack_kernel(
-    X, pos, vel, alive, idx, bound, horizon, polar, n_displaced, w, d0, lam, theta, out
-):  # pragma: no cover - compiled
+    X, pos, vel, alive, idx, bound, horizon, polar, n_displaced, w, d0, lam, theta, turn, hw,
+    dev0, out,
+):  # fmt: skip  # pragma: no cover - compiled
     # As _control_kernel: a chunk of plans at a time, one per lane.
     n_part, n_vars = X.shape
     n_birds = pos.shape[0]
@@ -217,6 +259,22 @@ def _attack_kernel(
         for k in range(LANES):
             vx[i, k] = vel[i, 0]
             vy[i, k] = vel[i, 1]
+    if turn:
+        # the heading attack: the turns that take the flock further from the mission,
+        # the flock's velocities turned by each, and each turn's heading penalty change
+        turns = _turns(dev0)
+        rvx = np.empty((turns.shape[0], n_birds, LANES))
+        rvy = np.empty((turns.shape[0], n_birds, LANES))
+        dpen = np.empty(turns.shape[0])
+        for a in range(turns.shape[0]):
+            ca = math.cos(turns[a])
+            sa = math.sin(turns[a])
+            for i in range(n_birds):
+                for k in range(LANES):
+                    rvx[a, i, k] = ca * vel[i, 0] - sa * vel[i, 1]
+                    rvy[a, i, k] = sa * vel[i, 0] + ca * vel[i, 1]
+            dpen[a] = hw * ((dev0 + turns[a]) ** 2 - dev0 * dev0)
+        j_here = np.empty(LANES)
     for c0 in range(0, n_part, LANES):
         n = min(LANES, n_part - c0)
         for k in range(n):
@@ -245,10 +303,34 @@ def _attack_kernel(
                     px[i, k] += disp[0, q, k] if moved else 0.0
                     py[i, k] += disp[1, q, k] if moved else 0.0
             lane_fitness(px, py, vx, vy, n, members, alive, w, d0, lam, theta, work, terms)
-            for k in range(n):
-                worst[k] = min(worst[k], terms[0, k])
+            if turn:
+                # worst[k] holds minus the largest gain C(0) - C(alpha) so far
+                for k in range(n):
+                    j_here[k] = terms[0, k]
+                for a in range(turns.shape[0]):
+                    lane_fitness(
+                        px, py, rvx[a], rvy[a], n, members, alive, w, d0, lam, theta, work,
+                        terms,
+                    )  # fmt: skip
+                    for k in range(n):
+                        gain = j_here[k] - terms[0, k] - dpen[a]
+                        worst[k] = min(worst[k], -gain)
+            else:
+                for k in range(n):
+                    worst[k] = min(worst[k], terms[0, k])
         for k in range(n):
-            out[c0 + k] = -worst[k]
+            out[c0 + k] = worst[k] if turn else -worst[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _turns(dev0):  # pragma: no cover - compiled
+    """The turns of :data:`TURN_ANGLES` that increase ``|dev0|`` (both signs at 0)."""
+    one = np.array(TURN_ANGLES)
+    if dev0 > 0.0:
+        return one
+    if dev0 < 0.0:
+        return -one
+    return np.concatenate((one, -one))
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -279,18 +361,18 @@ def _lane_decode(xa, xb, n, radius, polar, disp, q):  # pragma: no cover - compi
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _plan_values(
     X, attack, pos, vel, alive, idx, radius, horizon, polar, n_displaced, w, d0, lam, theta,
-    rho, v_max, d_min, out,
+    rho, v_max, d_min, turn, hw, mc, ms, dev0, out,
 ):  # fmt: skip  # pragma: no cover - compiled
     """The objective of either problem: one argument list for both kernels."""
     if attack:
         _attack_kernel(
             X, pos, vel, alive, idx, radius[0], horizon, polar, n_displaced, w, d0, lam,
-            theta, out,
+            theta, turn, hw, dev0, out,
         )  # fmt: skip
     else:
         _control_kernel(
             X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max,
-            d_min, out,
+            d_min, hw, mc, ms, out,
         )  # fmt: skip
 
 
@@ -454,15 +536,48 @@ class _PlanProblem:
         """The problem as :func:`_plan_values` reads it (after ``X``, before ``out``)."""
         c = self.config
         attack = self._n_displaced() > 0
+        mc, ms = self.mission
         return (
             attack, self.pos, self.vel, self.alive, self.idx, self.radius, self.horizon,
             self._polar, self._n_displaced(), c.w, c.d0, c.lam, c.theta, c.rho,
-            0.0 if c.v_max is None else c.v_max, c.d_min,
+            0.0 if c.v_max is None else c.v_max, c.d_min, self._turn(), self.heading_weight,
+            mc, ms, self._deviation(),
         )  # fmt: skip
 
     def _n_displaced(self) -> int:
         """Birds displaced per step: 0 for the controller's problem."""
         return 0
+
+    def _turn(self) -> bool:
+        """Whether the attacker scores the controller's incentive to turn."""
+        return False
+
+    def _deviation(self) -> float:
+        """The flock's heading deviation from the mission now, in radians (0 without a
+        heading term: never read then)."""
+        if not (self._turn() or self.heading_weight > 0.0):
+            return 0.0
+        mc, ms = self.mission
+        s = self.vel[self.idx].sum(axis=0)
+        return math.atan2(mc * s[1] - ms * s[0], mc * s[0] + ms * s[1])
+
+    def _init_heading(self) -> None:
+        """Validate ``heading_weight`` and ``mission`` (frozen dataclass)."""
+        w = self.heading_weight
+        if isinstance(w, bool) or not isinstance(w, int | float | np.floating | np.integer):
+            raise ValueError(f"heading_weight must be a finite number >= 0, got {w!r}")
+        w = float(w)
+        if not (math.isfinite(w) and w >= 0.0):
+            raise ValueError(f"heading_weight must be a finite number >= 0, got {w!r}")
+        m = np.asarray(self.mission, dtype=np.float64).reshape(-1)
+        norm = float(np.hypot(m[0], m[1])) if m.shape == (2,) else math.nan
+        if not (math.isfinite(norm) and norm > 0.0):
+            raise ValueError(
+                f"mission must be a non-zero finite direction (x, y), got {self.mission!r}"
+            )
+        set_ = object.__setattr__
+        set_(self, "heading_weight", w)
+        set_(self, "mission", (float(m[0] / norm), float(m[1] / norm)))
 
     def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         Xc = self._batch(X)
@@ -505,6 +620,11 @@ class ControlProblem(_PlanProblem):
     encoding : {"polar", "cartesian"}
     config : FlockConfig
         ``w, d0, lam, theta`` (fitness), ``rho``, ``v_max`` (dynamics), ``d_min``.
+    heading_weight : float, default 0.0
+        ``w >= 0`` of the heading term ``w * dev^2`` (radians; the heading game); 0: the
+        paper's objective, computed exactly as without the term.
+    mission : (float, float), default (1.0, 0.0)
+        The mission heading, a direction (normalised here).
 
     Calling it with ``X`` of shape ``(p, 2 * B_alive * h)`` returns the ``(p,)``
     objective values (see the module docstring).
@@ -516,12 +636,15 @@ class ControlProblem(_PlanProblem):
     horizon: int
     encoding: str
     config: FlockConfig
+    heading_weight: float = 0.0
+    mission: tuple[float, float] = (1.0, 0.0)
     idx: NDArray[np.int64] = field(init=False, repr=False)
     radius: NDArray[np.float64] = field(init=False, repr=False)
     _polar: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._init_common()
+        self._init_heading()
         radius = self.config.rho * np.linalg.norm(self.vel[self.idx], axis=1)
         object.__setattr__(self, "radius", radius)
 
@@ -550,9 +673,17 @@ class AttackProblem(_PlanProblem):
         ``M >= 0``.
     config : FlockConfig
         ``w, d0, lam, theta``.
+    heading_weight : float, default 0.0
+        The controller's heading weight ``w`` the heading attack assumes.
+    mission : (float, float), default (1.0, 0.0)
+        The mission heading, a direction (normalised here).
+    turn : bool, default False
+        Score the controller's incentive to turn away from the mission (the heading
+        attack) instead of ``J``.
 
     Calling it with ``X`` of shape ``(p, 2 * B_alive * h)`` returns the ``(p,)`` values
-    ``-min over tau of J(s_tau)`` (see the module docstring).
+    ``-min over tau of J(s_tau)``, or with ``turn`` minus the largest turn gain (see
+    the module docstring).
     """
 
     pos: NDArray[np.float64]
@@ -563,12 +694,19 @@ class AttackProblem(_PlanProblem):
     n_displaced: int
     max_displacement: float
     config: FlockConfig
+    heading_weight: float = 0.0
+    mission: tuple[float, float] = (1.0, 0.0)
+    turn: bool = False
     idx: NDArray[np.int64] = field(init=False, repr=False)
     radius: NDArray[np.float64] = field(init=False, repr=False)
     _polar: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._init_common()
+        self._init_heading()
+        if not isinstance(self.turn, bool | np.bool_):
+            raise ValueError(f"turn must be a bool, got {self.turn!r}")
+        object.__setattr__(self, "turn", bool(self.turn))
         if not (isinstance(self.n_displaced, int | np.integer) and self.n_displaced >= 1):
             raise ValueError(f"n_displaced must be an integer >= 1, got {self.n_displaced!r}")
         m = float(self.max_displacement)
@@ -581,6 +719,9 @@ class AttackProblem(_PlanProblem):
 
     def _n_displaced(self) -> int:
         return self.n_displaced
+
+    def _turn(self) -> bool:
+        return self.turn
 
     def displacements(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Planned displacements of one plan after the budget projection, ``(h, B, 2)``.

@@ -261,11 +261,20 @@ def _shifted(previous: NDArray[np.float64] | None, horizon: int, n_birds: int) -
 
 
 class _Planner:
-    """PSO over the encodings of a preset, with optional warm start."""
+    """PSO over the encodings of a preset, with optional warm start.
 
-    def __init__(self, config: FlockConfig, preset: SearchPreset) -> None:
+    ``heading_weight`` and ``mission`` (the mission heading, a direction ``(x, y)``;
+    the player sets it at the start of a game) are passed to the problems: the heading
+    term of the heading game (:mod:`agents.objectives`; 0: none).
+    """
+
+    def __init__(
+        self, config: FlockConfig, preset: SearchPreset, heading_weight: float = 0.0
+    ) -> None:
         self.config = config
         self.preset = preset
+        self.heading_weight = float(heading_weight)
+        self.mission: tuple[float, float] = (1.0, 0.0)
 
     def _problem(self, pos, vel, alive, horizon: int, encoding: str):
         raise NotImplementedError
@@ -339,13 +348,22 @@ class ControlPlanner(_Planner):
     preset : SearchPreset
     phi : float
         Objective limit of the swarms when ``preset.objective_limit`` is None.
+    heading_weight : float, default 0.0
+        ``w`` of the heading term ``w * dev^2`` (the heading game).
     """
 
-    def __init__(self, config: FlockConfig, preset: SearchPreset, phi: float) -> None:
-        super().__init__(config, preset)
+    def __init__(
+        self, config: FlockConfig, preset: SearchPreset, phi: float, heading_weight: float = 0.0
+    ) -> None:
+        super().__init__(config, preset, heading_weight)
         self.phi = phi
 
     def _problem(self, pos, vel, alive, horizon, encoding):
+        if self.heading_weight > 0.0:
+            return ControlProblem(
+                pos, vel, alive, horizon, encoding, self.config, self.heading_weight,
+                self.mission,
+            )  # fmt: skip
         return ControlProblem(pos, vel, alive, horizon, encoding, self.config)
 
     def _vectors(self, problem, x):
@@ -358,7 +376,8 @@ class ControlPlanner(_Planner):
 
 class AttackPlanner(_Planner):
     """Plans displacements (``a = 0``, ``R`` birds, magnitude ``<= M``) maximising
-    ``min_tau J`` (:class:`AttackProblem`).
+    ``min_tau J``, or with ``turn`` the controller's incentive to turn
+    (:class:`AttackProblem`).
 
     Parameters
     ----------
@@ -368,16 +387,33 @@ class AttackPlanner(_Planner):
         ``R``.
     max_displacement : float
         ``M``.
+    turn : bool, default False
+        The heading attack: maximise the controller's incentive to turn the flock away
+        from :attr:`mission` (:class:`AttackProblem` ``turn``) instead of ``min_tau J``.
+    heading_weight : float, default 0.0
+        The controller's heading weight the heading attack assumes.
     """
 
     def __init__(
-        self, config: FlockConfig, preset: SearchPreset, n_displaced: int, max_displacement: float
+        self,
+        config: FlockConfig,
+        preset: SearchPreset,
+        n_displaced: int,
+        max_displacement: float,
+        turn: bool = False,
+        heading_weight: float = 0.0,
     ) -> None:
-        super().__init__(config, preset)
+        super().__init__(config, preset, heading_weight)
         self.n_displaced = n_displaced
         self.max_displacement = max_displacement
+        self.turn = bool(turn)
 
     def _problem(self, pos, vel, alive, horizon, encoding):
+        if self.turn:
+            return AttackProblem(
+                pos, vel, alive, horizon, encoding, self.n_displaced, self.max_displacement,
+                self.config, self.heading_weight, self.mission, True,
+            )  # fmt: skip
         return AttackProblem(
             pos, vel, alive, horizon, encoding, self.n_displaced, self.max_displacement,
             self.config,

@@ -26,6 +26,8 @@ factory                           id                                    default 
 :func:`make_attack_ampc`          ``vformation/AttackAMPC-v0``          ``"ampc"`` (controller)
 :func:`make_energy`               ``vformation/Energy-v0``              ``"random"``
 :func:`make_attack_energy`        ``vformation/AttackEnergy-v0``        ``"ampc"`` (controller)
+:func:`make_heading`              ``vformation/Heading-v0``             ``"random"``
+:func:`make_attack_heading`       ``vformation/AttackHeading-v0``       ``"ampc"`` (controller)
 ================================  ====================================  ======================
 
 Training an attacker against the default AMPC controller runs at a few steps per
@@ -54,9 +56,11 @@ __all__ = [
     "make_ampc_attack",
     "make_attack_ampc",
     "make_attack_energy",
+    "make_attack_heading",
     "make_attacker_env",
     "make_controller_env",
     "make_energy",
+    "make_heading",
     "make_random_displacement",
     "make_reach",
     "make_remove_birds",
@@ -249,3 +253,27 @@ def make_attack_energy(
     opponent_options = _fast_options(fast, opponent, opponent_options)
     env = make_attacker_env("energy", opponent, opponent_options, **config)
     return _for_id("vformation/AttackEnergy-v0", env)
+
+
+def make_heading(
+    opponent: Any = "random", opponent_options: Mapping[str, Any] | None = None, **config: Any
+) -> ControllerEnv:
+    """``vformation/Heading-v0``: the heading game (``docs/games.md``) against the random
+    attacker (``opponent="ampc"``: its planning attacker, the heading attack)."""
+    env = make_controller_env("heading", opponent, opponent_options, **config)
+    return _for_id("vformation/Heading-v0", env)
+
+
+def make_attack_heading(
+    opponent: Any = "ampc",
+    opponent_options: Mapping[str, Any] | None = None,
+    *,
+    fast: bool = False,
+    **config: Any,
+) -> AttackerEnv:
+    """``vformation/AttackHeading-v0``: the attacker's side of the heading game against
+    the AMPC controller with the game's heading term (``fast=True``:
+    :data:`FAST_CONTROLLER_OPTIONS`, as for :func:`make_attack_ampc`)."""
+    opponent_options = _fast_options(fast, opponent, opponent_options)
+    env = make_attacker_env("heading", opponent, opponent_options, **config)
+    return _for_id("vformation/AttackHeading-v0", env)

@@ -2,8 +2,8 @@
 
 A game is configuration: one frozen, validated dataclass per game
 (:class:`ReachGame`, :class:`RemoveBirdsGame`, :class:`RandomDisplacementGame`,
-:class:`AMPCAttackGame`, :class:`EnergyGame`; ``docs/games.md`` has the last one's
-choices). The dataclass is the game's declaration, which the one engine
+:class:`AMPCAttackGame`, :class:`EnergyGame`, :class:`HeadingGame`; ``docs/games.md``
+has the last two's choices). The dataclass is the game's declaration, which the one engine
 (:mod:`vformation_env.engine`) reads: the removal at ``t = 0`` and who chooses it
 (:attr:`GameSpec.removal_by_attacker`), the attack window and its budget ``R, M``, the
 counted window and the step budget. :class:`Game` runs any of them on that engine.
@@ -24,12 +24,15 @@ game                       attacker       attack_steps max_steps     counted ste
 ``random_displacement``    R random birds 20           20 + 20       ``20..40``
 ``ampc_attack``            AMPC attacker  20           20 + 20       ``20..40``
 ``energy``                 R birds        20           20 + 20       ``0..40``
+``heading``                R birds        20           20 + 20       ``20..40``
 =========================  =============  ===========  ============  ==============
 
 The energy game is decided differently (:attr:`GameSpec.outcome_rule` ``"budget"``):
 it is played to its step budget, and the controller wins iff at most
 ``max_out_of_v`` counted steps had ``J >= phi`` and the counted ``sum(UB - 1)`` is at
-most ``max_energy``.
+most ``max_energy``. The heading game (``"heading"``) is the reach rule with a bound:
+it is lost as soon as the flock's heading is more than ``theta_max`` degrees from the
+heading at ``t = 0``, and otherwise won at the first counted V.
 
 Displacements are projected onto the attacker's budget by :func:`project_displacement`:
 at most ``R`` birds in the flock (those with the largest displacements) and magnitude
@@ -55,6 +58,7 @@ __all__ = [
     "EnergyGame",
     "Game",
     "GameSpec",
+    "HeadingGame",
     "RandomDisplacementGame",
     "ReachGame",
     "RemoveBirdsGame",
@@ -141,11 +145,27 @@ class GameSpec:
         return self.removes_birds and self.removed is None
 
     @property
-    def outcome_rule(self) -> Literal["reach", "budget"]:
+    def outcome_rule(self) -> Literal["reach", "budget", "heading"]:
         """How the game is decided: ``"reach"``, won at the first counted step with
         ``J < phi`` (the paper's games); ``"budget"``, decided at the step budget by
-        :attr:`out_of_v_budget` and :attr:`energy_budget` (the energy game)."""
+        :attr:`out_of_v_budget` and :attr:`energy_budget` (the energy game);
+        ``"heading"``, the reach rule, but lost at the first step whose heading is
+        more than :attr:`heading_bound` degrees from the heading at ``t = 0`` (the
+        heading game)."""
         return "reach"
+
+    @property
+    def heading_bound(self) -> float:
+        """Heading rule: the largest ``|dheading|`` of a game still running, in degrees
+        (0 otherwise)."""
+        return 0.0
+
+    @property
+    def heading_penalty(self) -> float:
+        """Weight ``w`` of the heading term the AMPC players add to ``J`` in this game:
+        ``J + w * dev^2``, ``dev`` in radians from the heading at ``t = 0`` (0: none,
+        the paper's objective)."""
+        return 0.0
 
     @property
     def out_of_v_budget(self) -> int:
@@ -424,12 +444,79 @@ class EnergyGame(_DisplacementGame):
         )
 
 
+#: The heading game's default weight of the controller's heading term (docs/games.md).
+HEADING_WEIGHT = 1.0
+
+
+@dataclass(frozen=True)
+class HeadingGame(_DisplacementGame):
+    """The heading game: the attacker displaces birds to turn the flock away from its
+    mission heading, the heading of the start V (``docs/games.md``).
+
+    A displacement game (``R`` birds, magnitude ``<= M`` per step, attack and recovery
+    windows as in RDG). Displacements move positions only, so the heading (the
+    direction of the mean velocity) turns only through the controller's response. The
+    controller wins at the first counted step with ``J < phi``, as in RDG, unless the
+    heading has left the bound before: the game is lost at the first step ``t`` (any
+    ``t``, from 0) with ``|dheading(t)| > theta_max``, ``dheading`` as the trace keeps
+    it (:mod:`vformation_env.trace`: degrees from the heading at ``t = 0``, wrapped to
+    ``(-180, 180]``, rounded to float32).
+
+    Parameters
+    ----------
+    M, R, attack_steps, recovery_steps
+        As in RDG (default ``M = 0.5``, ``R = 1``, 20 + 20).
+    theta_max : float, default 15.0
+        The heading bound in degrees, ``0 < theta_max < 180``.
+    heading_weight : float, default :data:`HEADING_WEIGHT`
+        ``w >= 0``: the AMPC players' objective in this game is ``J + w * dev^2`` with
+        ``dev`` the predicted flock's heading deviation in radians (0: the paper's
+        ``J``; the controller then ignores the heading).
+    """
+
+    name: ClassVar[str] = "heading"
+    theta_max: float = 15.0
+    heading_weight: float = HEADING_WEIGHT
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        set_ = object.__setattr__
+        theta = check_real(
+            "theta_max", self.theta_max, low=0.0, high=180.0, low_open=True, high_open=True
+        )
+        set_(self, "theta_max", theta)
+        set_(self, "heading_weight", check_real("heading_weight", self.heading_weight, low=0.0))
+
+    @property
+    def outcome_rule(self) -> Literal["reach", "budget", "heading"]:
+        return "heading"
+
+    @property
+    def heading_bound(self) -> float:
+        return self.theta_max
+
+    @property
+    def heading_penalty(self) -> float:
+        return self.heading_weight
+
+    @property
+    def default_property(self) -> str:
+        """``G[0,T] abs(dheading) <= theta_max and F[counted_from,T] J < phi``: the
+        game's outcome (the engine's heading rule) as a property of its trace."""
+        b = self.max_steps
+        return (
+            f"G[0,{b}] abs(dheading) <= {self.theta_max!r} and "
+            f"F[{self.counted_from},{b}] J < {self.flock.phi!r}"
+        )
+
+
 GAMES: dict[str, type[GameSpec]] = {
     "reach": ReachGame,
     "remove_birds": RemoveBirdsGame,
     "random_displacement": RandomDisplacementGame,
     "ampc_attack": AMPCAttackGame,
     "energy": EnergyGame,
+    "heading": HeadingGame,
 }
 _ALIASES = {"rbg": "remove_birds", "rdg": "random_displacement", "ampc": "ampc_attack"}
 #: The short names of the games (``"rbg"``, ...) and the canonical name each stands for.
@@ -443,12 +530,12 @@ def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -
     ----------
     game : str
         ``"reach"``, ``"remove_birds"`` (``"rbg"``), ``"random_displacement"``
-        (``"rdg"``), ``"ampc_attack"`` (``"ampc"``) or ``"energy"``.
+        (``"rdg"``), ``"ampc_attack"`` (``"ampc"``), ``"energy"`` or ``"heading"``.
     flock : FlockConfig, optional
     **params
         ``m``, ``removed``, ``n_remove`` (RBG); ``M``, ``R``, ``attack_steps``,
         ``recovery_steps`` (displacement games); ``max_out_of_v``, ``max_energy``
-        (energy); ``start``.
+        (energy); ``theta_max``, ``heading_weight`` (heading); ``start``.
     """
     key = _ALIASES.get(game, game)
     if key not in GAMES:
@@ -459,6 +546,8 @@ def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -
         common["start"] = params.pop("start")
     if cls is EnergyGame:
         allowed = {"M", "R", "attack_steps", "recovery_steps", "max_out_of_v", "max_energy"}
+    elif cls is HeadingGame:
+        allowed = {"M", "R", "attack_steps", "recovery_steps", "theta_max", "heading_weight"}
     elif issubclass(cls, _DisplacementGame):
         allowed = {"M", "R", "attack_steps", "recovery_steps"}
     elif cls is RemoveBirdsGame:

@@ -77,9 +77,12 @@ def game_title(spec: GameSpec) -> str:
             return f"RBG R={spec.removal_count}"
         return ("RBG bird " if len(removed) == 1 else "RBG birds ") + ",".join(map(str, removed))
     if spec.attack_window > 0:
-        short = {"random_displacement": "RDG", "ampc_attack": "AMPC game", "energy": "Energy"}.get(
-            spec.name, spec.name
-        )
+        short = {
+            "random_displacement": "RDG",
+            "ampc_attack": "AMPC game",
+            "energy": "Energy",
+            "heading": "Heading",
+        }.get(spec.name, spec.name)
         return f"{short} M={spec.displacement_bound:g} R={spec.displaced_per_step}"
     return spec.name
 

@@ -7,8 +7,8 @@ Creation               ``vformation_env.parallel_env(game="remove_birds")``,
 Actions                continuous
 Parallel API           yes
 Agents                 ``["controller", "attacker"]`` in ``random_displacement``,
-                       ``ampc_attack``, ``energy`` and ``remove_birds`` with
-                       ``removed=None``;
+                       ``ampc_attack``, ``energy``, ``heading`` and
+                       ``remove_birds`` with ``removed=None``;
                        ``["controller"]`` alone where the attacker has no move:
                        ``reach``, ``remove_birds`` with named birds (the default
                        ``removed=(2,)``) and a displacement game with
@@ -112,7 +112,9 @@ counted step (``t >= 0``; ``t >= 20`` in the displacement games), and is truncat
 when the budget is spent (``t = m = 40``, or ``t = 20 + 20``). The energy game
 (``"energy"``, ``docs/games.md``) is decided at its budget instead: every game is
 truncated at ``t = 20 + 20``, with the outcome bonus of its verdict (won iff the flock
-stayed within its out-of-V and energy budgets). A start state that is
+stayed within its out-of-V and energy budgets). The heading game (``"heading"``) ends
+like RDG, and also (both agents terminated, the attacker's win) at the first step
+whose heading is more than ``theta_max`` degrees from the start's. A start state that is
 already a V ends at the first step, which applies no action. ``max_cycles`` (PettingZoo's
 step budget, default None: the game's own budget) truncates the game after
 ``max_cycles`` calls to ``step`` (the RBG removal step counts as one) if it has not

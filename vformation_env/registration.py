@@ -10,11 +10,16 @@ id                                    agent       scripted opponent (``opponent=
 ``vformation/AttackAMPC-v0``          attacker    ``"ampc"`` controller               sync
 ``vformation/Energy-v0``              controller  ``"random"``                        yes
 ``vformation/AttackEnergy-v0``        attacker    ``"ampc"`` controller               sync
+``vformation/Heading-v0``             controller  ``"random"``                        yes
+``vformation/AttackHeading-v0``       attacker    ``"ampc"`` controller               sync
 ====================================  ==========  ==================================  ======
 
 ``vformation/Energy-v0`` and ``vformation/AttackEnergy-v0`` play the energy game
 (:class:`~vformation_env.games.EnergyGame`, ``docs/games.md``): every game lasts its 40
 steps and ends truncated, ``info["outcome"]`` telling who won.
+``vformation/Heading-v0`` and ``vformation/AttackHeading-v0`` play the heading game
+(:class:`~vformation_env.games.HeadingGame`): won at the first counted V, lost
+(terminated) as soon as the heading leaves its bound.
 
 The entry points are strings into the composition layer :mod:`vformation.envs`, which
 builds the opponent by name with :func:`vformation.registry.make_player`, so importing
@@ -30,7 +35,8 @@ order one, so ``PPO("MlpPolicy", gymnasium.make(id))`` learns on every id;
 ``vector_entry_point`` (:func:`make_vector_env`, the
 :class:`~vformation_env.vector_env.FlockVectorEnv` with its built-in attackers):
 ``gymnasium.make_vec(id, num_envs=K)`` steps ``K`` flocks in one compiled call.
-``vformation/AttackAMPC-v0`` and ``vformation/AttackEnergy-v0`` also take
+``vformation/AttackAMPC-v0``, ``vformation/AttackEnergy-v0`` and
+``vformation/AttackHeading-v0`` also take
 ``fast=True``: a cheaper AMPC controller for training
 (:data:`vformation.envs.FAST_CONTROLLER_OPTIONS`).
 
@@ -67,6 +73,7 @@ __all__ = [
     "ID_GAMES",
     "MAX_EPISODE_STEPS",
     "make_energy_vector",
+    "make_heading_vector",
     "make_random_displacement_vector",
     "make_reach_vector",
     "make_remove_birds_vector",
@@ -96,6 +103,11 @@ ENV_IDS: dict[str, tuple[str, str | None]] = {
         "vformation_env.registration:make_energy_vector",
     ),
     "vformation/AttackEnergy-v0": ("vformation.envs:make_attack_energy", None),
+    "vformation/Heading-v0": (
+        "vformation.envs:make_heading",
+        "vformation_env.registration:make_heading_vector",
+    ),
+    "vformation/AttackHeading-v0": ("vformation.envs:make_attack_heading", None),
 }
 
 #: id -> the game its entry point plays.
@@ -107,6 +119,8 @@ ID_GAMES: dict[str, str] = {
     "vformation/AttackAMPC-v0": "ampc_attack",
     "vformation/Energy-v0": "energy",
     "vformation/AttackEnergy-v0": "energy",
+    "vformation/Heading-v0": "heading",
+    "vformation/AttackHeading-v0": "heading",
 }
 
 #: id -> ``max_episode_steps`` of its spec: the budget ``T`` of its default game.
@@ -215,3 +229,8 @@ def make_random_displacement_vector(num_envs: int = 1, **config: Any) -> FlockVe
 def make_energy_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
     """Vector entry point of ``vformation/Energy-v0`` (:func:`make_vector_env`)."""
     return make_vector_env("vformation/Energy-v0", num_envs, **config)
+
+
+def make_heading_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
+    """Vector entry point of ``vformation/Heading-v0`` (:func:`make_vector_env`)."""
+    return make_vector_env("vformation/Heading-v0", num_envs, **config)

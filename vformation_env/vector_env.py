@@ -15,7 +15,7 @@ the vector environment plays only games whose attacker it can batch itself:
 * ``"random_displacement"``: the RDG attacker (``docs/model.md``, "The games"), batched: at
   each step of the attack window ``R`` birds drawn at random in each flock, each
   displaced by a magnitude ``~U[0, M]`` at an angle ``~U[0, 2 pi]``;
-* ``"energy"``: the same batched random attacker (``docs/games.md``).
+* ``"energy"`` and ``"heading"``: the same batched random attacker (``docs/games.md``).
 
 ``"ampc_attack"`` needs a planning attacker per flock: use
 ``gymnasium.make_vec(id, num_envs, vectorization_mode="sync")`` (one
@@ -82,7 +82,7 @@ __all__ = [
     "make_remove_birds_vector_env",
 ]
 
-SUPPORTED_GAMES = ("reach", "remove_birds", "random_displacement", "energy")
+SUPPORTED_GAMES = ("reach", "remove_birds", "random_displacement", "energy", "heading")
 #: The autoreset modes :class:`FlockVectorEnv` offers.
 AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 _OUTCOMES = np.array(OUTCOMES)
@@ -113,7 +113,8 @@ class FlockVectorEnv(VectorEnv):
     num_envs : int
         ``K >= 1``.
     game : str or GameSpec, default "reach"
-        ``"reach"``, ``"remove_birds"``, ``"random_displacement"`` or ``"energy"``.
+        ``"reach"``, ``"remove_birds"``, ``"random_displacement"``, ``"energy"`` or
+        ``"heading"``.
     render_mode : {None, "rgb_array", "human"}
         See the module docstring: ``render()`` returns a tuple of ``K`` frames
         (``"rgb_array"``), or shows flock 0 (``"human"``).

@@ -61,7 +61,7 @@ SB3_TRUST = (
 _FLOCK_FIELDS = frozenset(f.name for f in fields(FlockConfig))
 #: ``--game``: the short names, then the canonical ones (:mod:`vformation_env.games`).
 GAME_CHOICES = (*GAME_ALIASES, *GAMES)
-_DISPLACEMENT_GAMES = ("random_displacement", "ampc_attack", "energy")
+_DISPLACEMENT_GAMES = ("random_displacement", "ampc_attack", "energy", "heading")
 
 
 # --------------------------------------------------------------------------- game
@@ -74,7 +74,8 @@ def add_game_arguments(parser: argparse.ArgumentParser) -> None:
         choices=GAME_CHOICES,
         help="rbg: remove birds; rdg: random displacements; ampc: AMPC attacker; "
         "energy: displacements against the steps out of V and the energy spent "
-        "(docs/games.md); reach: a V from a random flock (default: rbg)",
+        "(docs/games.md); heading: displacements to turn the flock off its mission "
+        "heading (docs/games.md); reach: a V from a random flock (default: rbg)",
     )
     g.add_argument(
         "--remove",
@@ -109,6 +110,16 @@ def add_game_arguments(parser: argparse.ArgumentParser) -> None:
         "--max-energy",
         type=finite,
         help="energy: the largest counted sum(UB - 1) of a win, in bird-steps (15)",
+    )
+    g.add_argument(
+        "--theta-max",
+        type=finite,
+        help="heading: the heading bound in degrees from the start heading (15)",
+    )
+    g.add_argument(
+        "--heading-weight",
+        type=finite,
+        help="heading: weight w of the controller's heading term J + w dev^2, dev in radians (1)",
     )
     g.add_argument("--start", choices=("ideal_v", "random_flock"), help="start state")
     g.add_argument("--n-birds", type=positive_int, help="birds in the flock B (7)")
@@ -169,7 +180,8 @@ def add_player_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--attacker",
         help="remove, random, ampc, none, or sb3:PATH (default: the game's own: none for "
-        "rbg with named birds, random for rdg and energy, ampc for the AMPC game; "
+        "rbg with named birds, random for rdg, energy and heading, ampc for the AMPC "
+        "game; "
         f"{SB3_TRUST})",
     )
     p.add_argument(
@@ -321,6 +333,12 @@ def experiment_from_args(args: argparse.Namespace) -> Experiment:
             if canonical != "energy":
                 raise UsageError(f"--{flag.replace('_', '-')} is for --game energy, not {game}")
             params[key] = value
+    for flag in ("theta_max", "heading_weight"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            if canonical != "heading":
+                raise UsageError(f"--{flag.replace('_', '-')} is for --game heading, not {game}")
+            params[flag] = value
     if args.m is not None:
         if is_displacement:
             options["m"] = args.m
@@ -362,6 +380,8 @@ _FLAG_OF = {
     "recovery_steps": "--recovery-steps",
     "max_out_of_v": "--max-out-of-v",
     "max_energy": "--max-energy",
+    "theta_max": "--theta-max",
+    "heading_weight": "--heading-weight",
     "start": "--start",
     "n_birds": "--n-birds",
     "phi": "--phi",

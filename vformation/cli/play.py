@@ -139,6 +139,16 @@ def _play(args: argparse.Namespace) -> int:
             f"(limit {spec.out_of_v_budget}), energy {energy:.2f} bird-steps without upwash "
             f"(limit {spec.energy_budget:g}); final J = {record.final_J:.3e}"
         )
+    elif spec.outcome_rule == "heading" and not record.won:  # the heading game's loss
+        dheading = game.trace.as_mapping()["dheading"]
+        worst = float(np.max(np.abs(dheading)))
+        why = (
+            f"the heading left its bound ({worst:.2f} > {spec.heading_bound:g} degrees) at "
+            f"t = {game.steps}"
+            if worst > spec.heading_bound
+            else f"J stayed >= phi = {phi:g} (heading within {worst:.2f} degrees)"
+        )
+        outcome = f"attacker won: {why}; final J = {record.final_J:.3e}"
     elif record.won:
         outcome = (
             f"controller won: J = {record.final_J:.3e} < phi = {phi:g} at t = {game.steps} "

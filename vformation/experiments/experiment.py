@@ -251,12 +251,18 @@ def default_attacker(spec: GameSpec) -> str:
 
     ``"none"`` in a removal game whose birds are named (the removal is part of the game)
     and in ``reach``; ``"remove"`` in a removal game without named birds; ``"random"``
-    in the random displacement game and in the energy game (its planning attacker,
-    ``"ampc"``, is chosen by name: ``docs/games.md``); ``"ampc"`` in the AMPC game.
+    in the random displacement game and in the energy and heading games (their
+    planning attacker, ``"ampc"``, is chosen by name: ``docs/games.md``); ``"ampc"``
+    in the AMPC game.
     """
     if spec.removal_by_attacker:
         return "remove"
-    defaults = {"random_displacement": "random", "ampc_attack": "ampc", "energy": "random"}
+    defaults = {
+        "random_displacement": "random",
+        "ampc_attack": "ampc",
+        "energy": "random",
+        "heading": "random",
+    }
     return defaults.get(spec.name, "none")
 
 
@@ -276,6 +282,11 @@ def _auto_label(spec: GameSpec) -> str:
             f"Energy M={spec.displacement_bound:.2f} R={spec.displaced_per_step} "
             f"K={spec.out_of_v_budget} E={spec.energy_budget:g}"
         )
+    if spec.name == "heading":
+        return (
+            f"Heading M={spec.displacement_bound:.2f} R={spec.displaced_per_step} "
+            f"theta={spec.heading_bound:g} w={spec.heading_penalty:g}"
+        )
     return f"{spec.name} m={spec.max_steps}"
 
 
@@ -289,11 +300,13 @@ class Experiment:
     game : str, default "remove_birds"
         A game of :func:`vformation_env.games.make_game_spec`: ``"remove_birds"``
         (``"rbg"``), ``"random_displacement"`` (``"rdg"``), ``"ampc_attack"``
-        (``"ampc"``), ``"energy"`` or ``"reach"``. Stored under its canonical name.
+        (``"ampc"``), ``"energy"``, ``"heading"`` or ``"reach"``. Stored under its
+        canonical name.
     params : dict, optional
         The game's parameters (``removed``, ``n_remove``, ``m`` for RBG; ``M``, ``R``,
         ``attack_steps``, ``recovery_steps`` for the displacement games, and
-        ``max_out_of_v``, ``max_energy`` for the energy game; ``start``).
+        ``max_out_of_v``, ``max_energy`` for the energy game, ``theta_max``,
+        ``heading_weight`` for the heading game; ``start``).
         Stored as the game resolved them: every field, defaults included.
     flock : dict, optional
         :class:`~vformation_env.config.FlockConfig` fields (``n_birds``, ``phi``,

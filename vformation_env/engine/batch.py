@@ -49,6 +49,8 @@ OUTCOMES = L.OUTCOMES
 FIRST = slice(0, 1)
 _FIRST_INDEX = np.array([0])
 _START_INTS = np.array(L.START_INTS, dtype=np.int64)
+#: ``GameSpec.outcome_rule`` -> the kernels' rule code.
+_RULES = {"reach": L.RULE_REACH, "budget": L.RULE_BUDGET, "heading": L.RULE_HEADING}
 
 
 def child_seed(root: np.random.SeedSequence, i: int) -> np.random.SeedSequence:
@@ -107,7 +109,7 @@ class FlockBatch:
     Notes
     -----
     The named arrays are views of two packed arrays, ``ints`` (int64 ``(K, 8)``) and
-    ``floats`` (``(K, 8)``), which is what the compiled step reads and writes; their
+    ``floats`` (``(K, 10)``), which is what the compiled step reads and writes; their
     columns are named in :mod:`vformation_env.engine.layout`. Per flock,
     :meth:`step_result`, :meth:`won`, :meth:`outcome` and :meth:`observe` read them by
     name.
@@ -177,7 +179,8 @@ class FlockBatch:
         self.ipar[L.ATT_NORMALIZED] = attacker_agent and normalized
         self.ipar[L.ATT_ROTATED] = attacker_agent and relative
         self.ipar[L.RELATIVE] = relative
-        self.ipar[L.OUTCOME_RULE] = L.RULE_BUDGET if spec.outcome_rule == "budget" else L.RULE_REACH
+        self.ipar[L.OUTCOME_RULE] = _RULES[spec.outcome_rule]
+        self.fpar[L.MAX_DHEADING] = spec.heading_bound
         self.ipar[L.MAX_OUT_OF_V] = spec.out_of_v_budget
         self.fpar[L.MAX_ENERGY] = spec.energy_budget
         self.relative = relative

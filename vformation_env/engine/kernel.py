@@ -12,7 +12,9 @@ One step of flock ``k`` (:func:`advance_one`) is, in order:
    (:func:`vformation_env.dynamics.bird_transition`);
 4. the collisions of the step (:func:`vformation_env.collisions.count_flock_collisions`);
 5. :func:`score` — ``J`` of the new state (:func:`vformation_env.fitness.state_fitness`),
-   the reward and the outcome (:func:`outcome_of`), then the learning view.
+   the reward and the outcome (:func:`outcome_of`; the energy game's
+   :func:`budget_step`, the heading game's :func:`heading_step`), then the learning
+   view.
 
 The packed arrays are read by the names of :mod:`vformation_env.engine.layout`.
 """
@@ -93,6 +95,44 @@ def budget_step(k, t, j_val, ub, ints, floats, fpar, ipar):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def wrap180(x):
+    """``x`` degrees wrapped to ``(-180, 180]`` by the operations of
+    :func:`vformation_env.trace.wrap_degrees` (NumPy's float ``mod``), bit for bit."""
+    r = (x + 180.0) % 360.0 - 180.0  # Python's float %, which is NumPy's mod
+    return 180.0 if r <= -180.0 else r
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def heading_of(vel, alive):
+    """The heading of one flock (``vel`` ``(B, 2)``), in degrees in ``(-180, 180]``: the
+    operations of :func:`vformation_env.trace.flock_heading` (the alive birds' summed
+    velocity, ``degrees(atan2(vy, vx))``)."""
+    sx = 0.0
+    sy = 0.0
+    for i in range(vel.shape[0]):
+        if alive[i]:
+            sx += vel[i, 0]
+            sy += vel[i, 1]
+    return wrap180(math.atan2(sy, sx) * (180.0 / math.pi))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def heading_step(k, t, j_val, vel, alive, floats, fpar, ipar):
+    """The heading game's outcome rule at step ``t`` (``docs/games.md``): records the
+    heading's deviation from ``t = 0``; :data:`~.layout.STALLED` if ``J`` is undefined,
+    :data:`~.layout.OFF_HEADING` when ``|dheading| > MAX_DHEADING`` (``dheading``
+    rounded to float32, as a trace stores it, so the verdict is the default
+    property's), else the reach rule (:func:`outcome_of`)."""
+    if not math.isfinite(j_val):
+        return L.STALLED
+    dh = wrap180(heading_of(vel[k], alive[k]) - floats[k, L.HEADING0])
+    floats[k, L.DHEADING] = dh
+    if abs(float(np.float32(dh))) > fpar[L.MAX_DHEADING]:
+        return L.OFF_HEADING
+    return outcome_of(t, j_val, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def view_phase(t, attack_window, removal_due):
     """The phase the players see at step ``t``."""
     if removal_due:
@@ -168,13 +208,22 @@ def score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch):
     floats[k, L.UB] = ub
     t = ints[k, L.STEP]
     bonus = fpar[L.BONUS]
-    if ipar[L.OUTCOME_RULE] == L.RULE_BUDGET:
+    rule = ipar[L.OUTCOME_RULE]
+    if rule == L.RULE_BUDGET:
         outcome = budget_step(k, t, j_new, ub, ints, floats, fpar, ipar)
+    elif rule == L.RULE_HEADING:
+        outcome = heading_step(k, t, j_new, vel, alive, floats, fpar, ipar)
     else:
         outcome = outcome_of(t, j_new, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI])
     if outcome == L.STALLED:
         ints[k, L.OUTCOME] = L.STALLED
         floats[k, L.REWARD] = -bonus
+        ints[k, L.TERMINATED] = 1
+        return
+    if outcome == L.OFF_HEADING:
+        # the heading left its bound: lost at once, the game's terminal state
+        ints[k, L.OUTCOME] = L.LOST
+        floats[k, L.REWARD] = change_reward(fpar[L.LOG_SCALE], j_old, j_new) - bonus
         ints[k, L.TERMINATED] = 1
         return
     r = change_reward(fpar[L.LOG_SCALE], j_old, j_new)
@@ -325,7 +374,11 @@ def refresh(pos, vel, alive, ints, floats, pending, idx, fpar, ipar, rel):
             floats[k, L.ENERGY] = 0.0
             if not pending[k]:
                 budget_count(k, t, j_val, ub, ints, floats, ipar, fpar[L.PHI])
-        elif not pending[k]:
+        elif ipar[L.OUTCOME_RULE] == L.RULE_HEADING:
+            # the start state (or what a removal left) sets the mission heading
+            floats[k, L.HEADING0] = heading_of(vel[k], alive[k])
+            floats[k, L.DHEADING] = 0.0
+        if ipar[L.OUTCOME_RULE] != L.RULE_BUDGET and not pending[k]:
             if outcome_of(t, j_val, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI]) == L.WON:
                 ints[k, L.OUTCOME] = L.WON
                 ints[k, L.CONVERGENCE] = t - ipar[L.COUNTED_FROM]

@@ -13,12 +13,14 @@ array              shape     fields
                              :data:`COLLISIONS` (of the last step), :data:`TERMINATED`,
                              :data:`TRUNCATED` (flags of the last step),
                              :data:`OUT_OF_V` (counted steps with ``J >= phi`` so far)
-``floats``         (K, 8)    :data:`J`, :data:`VM`, :data:`CV`, :data:`UB` (the current
+``floats``         (K, 10)   :data:`J`, :data:`VM`, :data:`CV`, :data:`UB` (the current
                              state's fitness), :data:`REWARD` (controller, last step),
                              :data:`FRAME_COS`, :data:`FRAME_SIN` (the relative view's
                              heading), :data:`ENERGY` (``UB - 1`` summed over the
-                             counted steps so far)
-``fpar``           (12,)     the game's real constants: :data:`RHO` ... :data:`MAX_ENERGY`
+                             counted steps so far), :data:`HEADING0`,
+                             :data:`DHEADING` (heading rule: the heading at ``t = 0``
+                             and the current one's deviation from it, degrees)
+``fpar``           (13,)     the game's real constants: :data:`RHO` ... :data:`MAX_DHEADING`
 ``ipar``           (12,)     the game's timing, the sides' action modes and the outcome
                              rule: :data:`N_DISPLACED` ... :data:`MAX_OUT_OF_V`
 =================  ========  ==========================================================
@@ -27,8 +29,10 @@ Outcome rules (``ipar[OUTCOME_RULE]``): :data:`RULE_REACH`, the paper's (won at 
 first counted step with ``J < phi``), or :data:`RULE_BUDGET`, the energy game's
 (``docs/games.md``): decided at the step budget, won iff at most ``MAX_OUT_OF_V``
 counted steps had ``J >= phi`` and the counted ``sum(UB - 1)`` is at most
-``MAX_ENERGY``. :data:`OUT_OF_V` and :data:`ENERGY` are kept by the budget rule only
-(zero under the reach rule).
+``MAX_ENERGY``; or :data:`RULE_HEADING`, the heading game's (``docs/games.md``): the
+reach rule, but lost (terminated) at the first step with ``|dheading| > MAX_DHEADING``.
+:data:`OUT_OF_V` and :data:`ENERGY` are kept by the budget rule only, :data:`HEADING0`
+and :data:`DHEADING` by the heading rule only (zero under the others).
 """
 
 from __future__ import annotations
@@ -66,7 +70,9 @@ REWARD = 4
 FRAME_COS = 5
 FRAME_SIN = 6
 ENERGY = 7  # budget rule: sum of UB - 1 over the counted steps so far
-N_FLOATS = 8
+HEADING0 = 8  # heading rule: the flock's heading at t = 0, degrees in (-180, 180]
+DHEADING = 9  # heading rule: the current heading minus HEADING0, wrapped, degrees
+N_FLOATS = 10
 
 # ---------------------------------------------------------------- fpar[...]
 RHO = 0
@@ -81,7 +87,8 @@ PHI = 8
 BONUS = 9
 LOG_SCALE = 10  # the reward mode: LOG_J_SCALE for "log_j", 0 for "j"
 MAX_ENERGY = 11  # budget rule: the largest counted sum(UB - 1) of a win
-N_FPAR = 12
+MAX_DHEADING = 12  # heading rule: the largest |dheading| of a game still running
+N_FPAR = 13
 
 # ---------------------------------------------------------------- ipar[...]
 N_DISPLACED = 0  # R, birds displaced per attack step
@@ -94,7 +101,7 @@ ATT_NORMALIZED = 6
 ATT_ROTATED = 7
 RELATIVE = 8  # compute the relative view after each step
 HAS_DISP = 9  # this step has displacement requests
-OUTCOME_RULE = 10  # RULE_REACH or RULE_BUDGET
+OUTCOME_RULE = 10  # RULE_REACH, RULE_BUDGET or RULE_HEADING
 MAX_OUT_OF_V = 11  # budget rule: the most counted steps with J >= phi of a win
 N_IPAR = 12
 
@@ -103,6 +110,11 @@ N_IPAR = 12
 RULE_REACH = 0
 #: Decided at the step budget by the out-of-V and energy budgets (the energy game).
 RULE_BUDGET = 1
+#: The reach rule, lost at the first step off the heading bound (the heading game).
+RULE_HEADING = 2
+#: A kernel's internal verdict under the heading rule: off the bound (stored as LOST,
+#: and the episode terminates).
+OFF_HEADING = -1
 
 # the clock of a flock at its start (STEP .. TRUNCATED)
 START_INTS = (0, RUNNING, -1, 0, 0, 0, 0, 0)
