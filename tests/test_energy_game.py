@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -19,45 +18,14 @@ from vformation.cli import main
 from vformation.experiments import Experiment, run_experiment
 from vformation.registry import make_player
 from vformation.smc import TRACE_SIGNALS, RunOptions, parse
-from vformation_env.games import GAMES, EnergyGame, make_game_spec, random_displacement
+from vformation_env.games import GAMES, EnergyGame, make_game_spec
 from vformation_env.match import match_seeds, play_match
-from vformation_env.players import ScriptedPlayer, unpack_observation
+
+from .scripted_players import Push, Steer, quiet
 
 SHORT = {"attack_steps": 5, "recovery_steps": 5}
 #: Budgets no game can exceed: every short game is won.
 LOOSE = {"max_out_of_v": 11, "max_energy": 1e6}
-
-
-class Steer(ScriptedPlayer):
-    """Steers every bird towards the mean velocity, with seeded noise."""
-
-    role = "controller"
-
-    def act(self, observation):
-        _, vel, alive, _, _ = unpack_observation(observation)
-        acc = 0.3 * (vel[alive].mean(axis=0) - vel) + self.np_random.normal(0, 0.05, vel.shape)
-        return acc, {"horizon": 1}
-
-
-class Push(ScriptedPlayer):
-    """The RDG attacker's move, seeded: R random birds, magnitude U[0, M]."""
-
-    role = "attacker"
-
-    def __init__(self, spec) -> None:
-        super().__init__()
-        self.spec = spec
-
-    def act(self, observation):
-        _, _, alive, _, _ = unpack_observation(observation)
-        s = self.spec
-        return random_displacement(alive, s.R, s.M, self.np_random), {}
-
-
-def _quiet(fn, *args, **kwargs):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return fn(*args, **kwargs)
 
 
 def _budgets(trace, phi=1e-3):
@@ -183,11 +151,11 @@ def test_gym_and_parallel_env_play_the_game_of_play_match():
 
 
 def test_gym_ids_pass_the_checker():
-    env = _quiet(gym.make, "vformation/Energy-v0")
-    _quiet(check_env, env.unwrapped)
+    env = quiet(gym.make, "vformation/Energy-v0")
+    quiet(check_env, env.unwrapped)
     assert env.spec.max_episode_steps == 40 and env.unwrapped.game_spec.name == "energy"
-    att = _quiet(gym.make, "vformation/AttackEnergy-v0", opponent=Steer())
-    _quiet(check_env, att.unwrapped)
+    att = quiet(gym.make, "vformation/AttackEnergy-v0", opponent=Steer())
+    quiet(check_env, att.unwrapped)
 
 
 @pytest.mark.parametrize("options", [{}, {"obs_mode": "relative"}], ids=["full", "relative"])
