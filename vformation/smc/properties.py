@@ -462,46 +462,41 @@ class BoolOp(Node):
 
 
 @dataclass(frozen=True)
-class Eventually(Node):
+class _Bounded(Node):
+    """``F[a,b] p`` and ``G[a,b] p``: one operand over the window ``[t+a, t+b]``."""
+
     a: int
     b: int
     operand: Node
     is_prop: ClassVar[bool] = True
     precedence: ClassVar[int] = _PREFIX
+    symbol: ClassVar[str] = ""
 
     def children(self) -> tuple[Node, ...]:
         return (self.operand,)
+
+    def reach(self) -> int:
+        return self.b + self.operand.reach()
+
+    def text(self) -> str:
+        return f"{self.symbol}[{self.a},{self.b}] {_wrap(self.operand, _PREFIX)}"
+
+
+@dataclass(frozen=True)
+class Eventually(_Bounded):
+    symbol: ClassVar[str] = "F"
 
     def values(self, tr: _Trace) -> NDArray:
         return _eventually(self.operand.values(tr), self.a, self.b)
 
-    def reach(self) -> int:
-        return self.b + self.operand.reach()
-
-    def text(self) -> str:
-        return f"F[{self.a},{self.b}] {_wrap(self.operand, _PREFIX)}"
-
 
 @dataclass(frozen=True)
-class Always(Node):
-    a: int
-    b: int
-    operand: Node
-    is_prop: ClassVar[bool] = True
-    precedence: ClassVar[int] = _PREFIX
-
-    def children(self) -> tuple[Node, ...]:
-        return (self.operand,)
+class Always(_Bounded):
+    symbol: ClassVar[str] = "G"
 
     def values(self, tr: _Trace) -> NDArray:
         # Defined as not F not, so the duality holds on clipped windows by construction.
         return ~_eventually(~self.operand.values(tr), self.a, self.b)
-
-    def reach(self) -> int:
-        return self.b + self.operand.reach()
-
-    def text(self) -> str:
-        return f"G[{self.a},{self.b}] {_wrap(self.operand, _PREFIX)}"
 
 
 @dataclass(frozen=True)
