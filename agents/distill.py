@@ -152,6 +152,26 @@ class LabelSet:
         )
 
 
+def _label_row(dataset: str, source: str, game: int, s: dict[str, Any], labelled: bool) -> tuple:
+    """One ``labels`` row of state ``s``; the label columns are NULL until labelled."""
+    return (
+        dataset,
+        source,
+        int(game),
+        int(s["step"]),
+        int(s["priority"]),
+        int(s["alive"].size),
+        int(s["phase"]),
+        int(s["max_steps"]),
+        _f64(s["pos"]),
+        _f64(s["vel"]),
+        np.asarray(s["alive"], np.uint8).tobytes(),
+        _f64(s["acc"]) if labelled else None,
+        _canonical(s.get("info", {})) if labelled else None,
+        _now() if labelled else None,
+    )
+
+
 class LabelStore:
     """The SQLite file of expert labels (schema in docs/distill.md).
 
@@ -265,25 +285,7 @@ class LabelStore:
             )
             conn.executemany(
                 "INSERT INTO labels VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [
-                    (
-                        dataset,
-                        source,
-                        game,
-                        int(s["step"]),
-                        int(s["priority"]),
-                        int(s["alive"].size),
-                        int(s["phase"]),
-                        int(s["max_steps"]),
-                        _f64(s["pos"]),
-                        _f64(s["vel"]),
-                        np.asarray(s["alive"], np.uint8).tobytes(),
-                        _f64(s["acc"]) if labelled else None,
-                        _canonical(s.get("info", {})) if labelled else None,
-                        _now() if labelled else None,
-                    )
-                    for s in states
-                ],
+                [_label_row(dataset, source, game, s, labelled) for s in states],
             )
         return True
 
@@ -300,23 +302,8 @@ class LabelStore:
                     (dataset, source, int(game), int(won), int(steps), fj),
                 )
             conn.executemany(
-                "INSERT INTO labels VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, NULL, NULL, NULL)",
-                [
-                    (
-                        dataset,
-                        source,
-                        int(s["game"]),
-                        int(s["step"]),
-                        int(s["priority"]),
-                        int(s["alive"].size),
-                        int(s["phase"]),
-                        int(s["max_steps"]),
-                        _f64(s["pos"]),
-                        _f64(s["vel"]),
-                        np.asarray(s["alive"], np.uint8).tobytes(),
-                    )
-                    for s in states
-                ],
+                "INSERT INTO labels VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [_label_row(dataset, source, int(s["game"]), s, False) for s in states],
             )
         return True
 
