@@ -33,7 +33,11 @@ In the heading game (``docs/games.md``) the controller's objective is ``J + w *
 dev^2`` (``w = spec.heading_penalty``, ``dev`` the flock's heading deviation in
 radians from the mission heading, the heading it observes at ``t = 0``): the plans'
 ``J_hat`` and the level ``l`` both use it, so Algorithm 1's test compares like with
-like. With ``w = 0`` (every paper game) nothing changes.
+like. With ``w = 0`` (every paper game) nothing changes. In the collision game
+(``docs/games.md``) the controller plans on what it observes (spoofed positions in the
+spoofing channel) and, in the bird channel, every bird, the adversary included (its
+plan for it is ignored; ``plan_adversary=False`` plans the others only): every other
+game takes neither path.
 
 All three adapt the PSO inertia after every iteration (``adapt_inertia_on_stall``,
 measured in docs/ampc.md). Any preset field can be overridden by keyword.
@@ -150,6 +154,12 @@ class AMPCController(ScriptedPlayer):
     heading_weight : float, optional
         ``w >= 0`` of the heading term (see the module docstring);
         ``spec.heading_penalty`` (0 except in the heading game) when omitted.
+    plan_adversary : bool, default True
+        In the collision game's bird channel (``spec.adversary_index >= 0``): True
+        plans the adversary as a bird of the flock (the game ignores the plan's
+        acceleration for it; docs/games.md has why this is the default); False plans
+        the other birds only, the adversary observed as a bird out of the flock. No
+        effect in the other games.
     **search
         Overrides of :class:`~agents.planning.SearchPreset` fields, e.g.
         ``encodings=("cartesian",)``, ``warm_start=True``,
@@ -189,11 +199,16 @@ class AMPCController(ScriptedPlayer):
         m: int | None = None,
         phi: float | None = None,
         heading_weight: float | None = None,
+        plan_adversary: bool = True,
         **search: Any,
     ) -> None:
         super().__init__()
         if not isinstance(spec, GameSpec):
             raise ValueError(f"spec must be a GameSpec, got {type(spec).__name__}")
+        if not isinstance(plan_adversary, bool):
+            raise ValueError(f"plan_adversary must be a bool, got {plan_adversary!r}")
+        #: the bird left out of the plans (the collision game's adversary; -1: none)
+        self.skip = -1 if plan_adversary else spec.adversary_index
         self.spec = spec
         self.config = spec.flock
         self.h_max = check_int("h_max", h_max, low=1)
@@ -229,6 +244,9 @@ class AMPCController(ScriptedPlayer):
     def act(self, observation: Observation) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Accelerations ``(B, 2)`` for the observed state, and the step's info."""
         pos, vel, alive, t, phase = unpack_observation(observation)
+        if self.skip >= 0:
+            alive = alive.copy()
+            alive[self.skip] = False  # plan a V of the others
         if t == 0 or (self._last_t is not None and t <= self._last_t):
             # a new game without reset(): start the levels and the warm start afresh
             self.levels.reset()
@@ -297,7 +315,7 @@ class MPCController(AMPCController):
     spec : GameSpec
     horizon : int, default 1
         The horizon of every planning call, ``>= 1``.
-    preset, beta, m, phi, heading_weight, **search
+    preset, beta, m, phi, heading_weight, plan_adversary, **search
         As for :class:`AMPCController`.
     """
 
@@ -310,12 +328,13 @@ class MPCController(AMPCController):
         m: int | None = None,
         phi: float | None = None,
         heading_weight: float | None = None,
+        plan_adversary: bool = True,
         **search: Any,
     ) -> None:
         horizon = check_int("horizon", horizon, low=1)
         super().__init__(
             spec, preset=preset, h_max=horizon, beta=beta, m=m, phi=phi,
-            heading_weight=heading_weight, **search,
+            heading_weight=heading_weight, plan_adversary=plan_adversary, **search,
         )  # fmt: skip
         self.horizon = horizon
 

@@ -740,10 +740,13 @@ VECTOR_IDS = [i for i, (_, vector) in sorted(ENV_IDS.items()) if vector is not N
 
 @pytest.mark.parametrize("env_id", VECTOR_IDS)
 def test_make_vec_uses_the_vector_entry_point(env_id):
-    displaces = any(word in env_id for word in ("Displacement", "Energy", "Heading"))
+    words = ("Displacement", "Energy", "Heading", "Collision")
+    displaces = any(word in env_id for word in words)
     budget = {"attack_steps": 3, "recovery_steps": 2} if displaces else {"m": 5}
     if "Heading" in env_id:  # random actions turn the flock: keep every game to its budget
         budget["theta_max"] = 179.0
+    if "Collision" in env_id:  # ... or bring birds close
+        budget["d_danger"] = 1e-6
     envs = gym.make_vec(env_id, num_envs=6, **budget)
     assert isinstance(envs, vf.FlockVectorEnv)
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP

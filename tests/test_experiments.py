@@ -14,6 +14,9 @@ from vformation.experiments import (
     TABLES,
     Experiment,
     PaperRow,
+    PaperTable,
+    Statistic,
+    TableRow,
     default_attacker,
     play_experiment,
     record_from_game,
@@ -374,3 +377,20 @@ def test_reproduce_rejects_unknown_tables_and_rows(tmp_path):
         reproduce("table9", runs=1, db=tmp_path / "x.sqlite")
     with pytest.raises(ValueError, match="no row"):
         reproduce("table1", runs=1, db=tmp_path / "x.sqlite", rows=["bird 9"])
+
+
+def test_reproduce_a_table_without_paper_numbers(tmp_path):
+    steps = Statistic("median_steps", "median steps", lambda spec, r, trace: r.steps, False)
+    last_t = Statistic("median_last_t", "median last t", lambda spec, r, trace: trace.t[-1])
+    table = PaperTable("coin", "Coin", (TableRow(COIN, None, (steps, last_t)),), default_runs=5)
+    assert not table.has_paper
+    (result,) = reproduce(table, db=tmp_path / "c.sqlite",
+                          options=RunOptions(workers=1, progress=False))  # fmt: skip
+    assert result.summary.runs == 5 and result.verdict is None
+    row = result.to_dict()
+    assert row["paper"] is None and row["paper_in_ci"] is None and row["paper_interval"] is None
+    with Store(tmp_path / "c.sqlite") as store:
+        played = [r.steps for r in store.runs(result.summary.config_id)]
+    assert row["statistics"] == {
+        "median_steps": float(np.median(played)), "median_last_t": float(np.median(played)),
+    }  # fmt: skip

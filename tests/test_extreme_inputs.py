@@ -181,15 +181,20 @@ def test_registered_ids_clip_extreme_actions(env_id, action, seed):
     obs, reward, _, _, info = env.step(action.astype(np.float64))
     after = base.flock_state
     assert_finite_step(obs, reward, info)
-    check_displacement(action.reshape(B, 2), base.game_spec, before, after)
+    if base.game_spec.attack_channel == "spoof":
+        # spoofing moves no bird: the offsets shown to the controller are the batch's
+        applied = base._batch.disp[0].copy()
+        assert np.array_equal(after.pos, before.pos + after.vel)
+    else:
+        applied = after.pos - before.pos - after.vel
+    check_displacement(action.reshape(B, 2), base.game_spec, before, applied)
 
 
-def check_displacement(request, spec, before, after) -> None:
-    """The displacement the step applied (``x' - x - v'``) is the projection of the
-    normalized ``request`` onto the ``R`` birds with the largest requests (up to ties
-    within rounding) and magnitude ``M``."""
+def check_displacement(request, spec, before, applied) -> None:
+    """The displacement the step applied (``x' - x - v'``, or the spoofing offsets) is
+    the projection of the normalized ``request`` onto the ``R`` birds with the largest
+    requests (up to ties within rounding) and magnitude ``M``."""
     m_bound, r_max = spec.displacement_bound, spec.displaced_per_step
-    applied = after.pos - before.pos - after.vel
     size = np.hypot(applied[:, 0], applied[:, 1])
     tol = 1e-9 * (1.0 + np.max(np.abs(before.pos)))
     asked = np.array([log_norm(*request[i]) for i in range(B)]) + math.log(m_bound)
@@ -228,7 +233,9 @@ def test_parallel_env_clips_both_agents_extreme_actions(game, obs_mode, acc, dis
     rho = par.game_spec.flock.rho
     unit = rho * np.linalg.norm(before.vel, axis=1)
     assert_clipped(acc.reshape(B, 2), unit, before.vel, after.vel, before.alive, rho)
-    check_displacement(disp.reshape(B, 2), par.game_spec, before, after)
+    check_displacement(
+        disp.reshape(B, 2), par.game_spec, before, after.pos - before.pos - after.vel
+    )
 
 
 # --------------------------------------------------------------------- vector env

@@ -28,6 +28,8 @@ factory                           id                                    default 
 :func:`make_attack_energy`        ``vformation/AttackEnergy-v0``        ``"ampc"`` (controller)
 :func:`make_heading`              ``vformation/Heading-v0``             ``"random"``
 :func:`make_attack_heading`       ``vformation/AttackHeading-v0``       ``"ampc"`` (controller)
+:func:`make_collision`            ``vformation/Collision-v0``           ``"random"``
+:func:`make_attack_collision`     ``vformation/AttackCollision-v0``     ``"ampc"`` (controller)
 ================================  ====================================  ======================
 
 Training an attacker against the default AMPC controller runs at a few steps per
@@ -55,9 +57,11 @@ __all__ = [
     "FAST_CONTROLLER_OPTIONS",
     "make_ampc_attack",
     "make_attack_ampc",
+    "make_attack_collision",
     "make_attack_energy",
     "make_attack_heading",
     "make_attacker_env",
+    "make_collision",
     "make_controller_env",
     "make_energy",
     "make_heading",
@@ -277,3 +281,28 @@ def make_attack_heading(
     opponent_options = _fast_options(fast, opponent, opponent_options)
     env = make_attacker_env("heading", opponent, opponent_options, **config)
     return _for_id("vformation/AttackHeading-v0", env)
+
+
+def make_collision(
+    opponent: Any = "random", opponent_options: Mapping[str, Any] | None = None, **config: Any
+) -> ControllerEnv:
+    """``vformation/Collision-v0``: the collision game (``docs/games.md``) against the
+    channel's random attacker (``channel="spoof"``, the default, or ``"bird"``;
+    ``opponent="ampc"``: the channel's planning attacker)."""
+    env = make_controller_env("collision", opponent, opponent_options, **config)
+    return _for_id("vformation/Collision-v0", env)
+
+
+def make_attack_collision(
+    opponent: Any = "ampc",
+    opponent_options: Mapping[str, Any] | None = None,
+    *,
+    fast: bool = False,
+    **config: Any,
+) -> AttackerEnv:
+    """``vformation/AttackCollision-v0``: the attacker's side of the collision game
+    against the AMPC controller (``fast=True``: :data:`FAST_CONTROLLER_OPTIONS`, as for
+    :func:`make_attack_ampc`); ``channel="spoof"`` (the default) or ``"bird"``."""
+    opponent_options = _fast_options(fast, opponent, opponent_options)
+    env = make_attacker_env("collision", opponent, opponent_options, **config)
+    return _for_id("vformation/AttackCollision-v0", env)

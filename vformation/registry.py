@@ -24,6 +24,7 @@ from vformation_env.players import Player
 
 __all__ = [
     "ATTACKERS",
+    "COLLISION_ATTACKERS",
     "CONTROLLERS",
     "DISTILLED_MODEL",
     "NN_PREFIX",
@@ -45,6 +46,13 @@ ATTACKERS: dict[str, str] = {
     "remove": "agents.attackers:RemoveBirdsAttacker",
     "random": "agents.attackers:RandomDisplacementAttacker",
     "ampc": "agents.attackers:AMPCAttacker",
+    "none": "agents.simple:NoAttacker",
+}
+#: The collision game's attackers (its channel picks the class: ``docs/games.md``); they
+#: replace :data:`ATTACKERS` there.
+COLLISION_ATTACKERS: dict[str, str] = {
+    "random": "agents.collision_attack:random_attacker",
+    "ampc": "agents.collision_attack:planning_attacker",
     "none": "agents.simple:NoAttacker",
 }
 SB3_PREFIX = "sb3:"
@@ -91,6 +99,8 @@ def make_player(role: str, name: str, spec: GameSpec, **options: Any) -> Player:
         cls = _load("agents.sb3:SB3Player")
         return cls(name[len(SB3_PREFIX) :], spec, role=role, **options)
     table = CONTROLLERS if role == "controller" else ATTACKERS
+    if role == "attacker" and spec.outcome_rule == "collision":
+        table = COLLISION_ATTACKERS
     if name not in table:
         raise ValueError(
             f"unknown {role} {name!r}; choose one of {sorted(table)}, 'sb3:PATH' for a "

@@ -148,6 +148,11 @@ def _run_envs() -> None:
             envs.reset(seed=0)
             envs.step(np.zeros(envs.action_space.shape, envs.action_space.dtype))
             envs.close()
+        # the collision game's spoofing: the attacker's relative views of the truth
+        envs = gym.make_vec("vformation/Collision-v0", num_envs=2)
+        envs.reset(seed=0)
+        envs.step(np.zeros(envs.action_space.shape, envs.action_space.dtype))
+        envs.close()
 
 
 def _run_render() -> None:
@@ -186,6 +191,7 @@ GROUPS: tuple[KernelGroup, ...] = (
             ("vformation_env.engine.kernel", "advance_serial"),
             ("vformation_env.engine.kernel", "advance_parallel"),
             ("vformation_env.engine.kernel", "refresh"),
+            ("vformation_env.engine.kernel", "true_views"),
         ),
         _run_envs,
     ),

@@ -403,10 +403,12 @@ class BatchedParallelEnv:
         for agent in self.possible_agents:
             side = SIDES.index(agent)
             if b.relative:
-                out[agent] = side_view(b.rel, side)
+                # spoofing: the controller's view is of the offset positions
+                out[agent] = side_view(b.rel if agent == "controller" else b.true_rel, side)
             else:
+                spoofed = b.spoofs and agent == "controller"
                 out[agent] = {
-                    "pos": b.pos.copy(),
+                    "pos": b.pos + b.disp if spoofed else b.pos.copy(),
                     "vel": b.vel.copy(),
                     "alive": b.alive.astype(np.int8),
                     "step": b.t.copy(),

@@ -2,8 +2,9 @@
 
 A game is configuration: one frozen, validated dataclass per game
 (:class:`ReachGame`, :class:`RemoveBirdsGame`, :class:`RandomDisplacementGame`,
-:class:`AMPCAttackGame`, :class:`EnergyGame`, :class:`HeadingGame`; ``docs/games.md``
-has the last two's choices). The dataclass is the game's declaration, which the one engine
+:class:`AMPCAttackGame`, :class:`EnergyGame`, :class:`HeadingGame`,
+:class:`CollisionGame`; ``docs/games.md`` has the last three's choices). The dataclass
+is the game's declaration, which the one engine
 (:mod:`vformation_env.engine`) reads: the removal at ``t = 0`` and who chooses it
 (:attr:`GameSpec.removal_by_attacker`), the attack window and its budget ``R, M``, the
 counted window and the step budget. :class:`Game` runs any of them on that engine.
@@ -25,6 +26,8 @@ game                       attacker       attack_steps max_steps     counted ste
 ``ampc_attack``            AMPC attacker  20           20 + 20       ``20..40``
 ``energy``                 R birds        20           20 + 20       ``0..40``
 ``heading``                R birds        20           20 + 20       ``20..40``
+``collision`` (spoof)      R birds' seen  20           20 + 20       ``20..40``
+``collision`` (bird)       one bird       40 (all)     20 + 20       ``20..40``
 =========================  =============  ===========  ============  ==============
 
 The energy game is decided differently (:attr:`GameSpec.outcome_rule` ``"budget"``):
@@ -32,7 +35,11 @@ it is played to its step budget, and the controller wins iff at most
 ``max_out_of_v`` counted steps had ``J >= phi`` and the counted ``sum(UB - 1)`` is at
 most ``max_energy``. The heading game (``"heading"``) is the reach rule with a bound:
 it is lost as soon as the flock's heading is more than ``theta_max`` degrees from the
-heading at ``t = 0``, and otherwise won at the first counted V.
+heading at ``t = 0``, and otherwise won at the first counted V. The collision game
+(``"collision"``) is the reach rule with a distance bound: it is lost at the first
+state with two birds closer than ``d_danger``; its attacker either offsets the
+positions the controller observes (``channel="spoof"``) or flies one bird of the
+flock (``channel="bird"``).
 
 Displacements are projected onto the attacker's budget by :func:`project_displacement`:
 at most ``R`` birds in the flock (those with the largest displacements) and magnitude
@@ -55,6 +62,7 @@ from vformation_env.state import FlockState
 
 __all__ = [
     "AMPCAttackGame",
+    "CollisionGame",
     "EnergyGame",
     "Game",
     "GameSpec",
@@ -145,14 +153,33 @@ class GameSpec:
         return self.removes_birds and self.removed is None
 
     @property
-    def outcome_rule(self) -> Literal["reach", "budget", "heading"]:
+    def outcome_rule(self) -> Literal["reach", "budget", "heading", "collision"]:
         """How the game is decided: ``"reach"``, won at the first counted step with
         ``J < phi`` (the paper's games); ``"budget"``, decided at the step budget by
         :attr:`out_of_v_budget` and :attr:`energy_budget` (the energy game);
         ``"heading"``, the reach rule, but lost at the first step whose heading is
         more than :attr:`heading_bound` degrees from the heading at ``t = 0`` (the
-        heading game)."""
+        heading game); ``"collision"``, the reach rule, but lost at the first state
+        with two birds closer than :attr:`danger_distance` (the collision game)."""
         return "reach"
+
+    @property
+    def attack_channel(self) -> Literal["none", "spoof", "bird"]:
+        """What the attacker's move acts on: ``"none"``, displacements of the flock
+        (every game but the collision game); ``"spoof"``, offsets of the positions the
+        controller observes; ``"bird"``, the acceleration of bird
+        :attr:`adversary_index`."""
+        return "none"
+
+    @property
+    def adversary_index(self) -> int:
+        """The bird the attacker flies (0-based) in the bird channel; -1 otherwise."""
+        return -1
+
+    @property
+    def danger_distance(self) -> float:
+        """Collision rule: a state with two birds closer than this is lost (0 otherwise)."""
+        return 0.0
 
     @property
     def heading_bound(self) -> float:
@@ -510,6 +537,105 @@ class HeadingGame(_DisplacementGame):
         )
 
 
+#: The collision game's channels (``docs/games.md``).
+COLLISION_CHANNELS = ("spoof", "bird")
+#: The collision game's default dangerous distance by channel (``docs/games.md``: the
+#: channels' attacks reach different distances, and each default is where its planning
+#: attacker contests the game).
+COLLISION_D_DANGER: dict[str, float] = {"spoof": 1.6, "bird": 0.25}
+
+
+@dataclass(frozen=True)
+class CollisionGame(_DisplacementGame):
+    """The collision game: the attacker tries to bring two birds closer than
+    ``d_danger`` (``docs/games.md``), through one of two channels.
+
+    * ``channel="spoof"``: at each attack step ``t < attack_steps`` the attacker's
+      requests (``R`` birds, magnitude ``<= M``, projected as RDG's displacements)
+      are *offsets of the positions the controller observes* at ``t + 1``; the flock
+      moves as it truly is (no displacement), and ``J``, the trace and the outcome are
+      of the true state. The attacker observes the true state.
+    * ``channel="bird"``: bird ``adversary`` obeys the attacker at every step: its
+      acceleration is the attacker's action for it, bounded by ``rho ||v||`` and
+      decoded like a controller's; the controller's acceleration for it is ignored.
+      ``J`` (so the V, the reward and the trace's ``J``) is that of the other birds;
+      the distances include the adversary.
+
+    Outcome: lost at the first state ``s_t`` (any ``t``, from 0) whose smallest pair
+    distance, rounded to float32 as a trace stores ``mindist``, is below ``d_danger``
+    (terminated); otherwise won at the first counted V (``t = attack_steps ..
+    attack_steps + recovery_steps``), lost when the budget is spent.
+
+    Parameters
+    ----------
+    channel : {"spoof", "bird"}, default "spoof"
+    M, R : default 0.5, 1
+        Spoofing: the offsets' budget (as RDG's). The bird channel has no use for them
+        (``M`` is stored as 0 there).
+    attack_steps, recovery_steps : default 20, 20
+        Spoofing: the attack window and the steps after it. Bird channel: the bird
+        obeys the attacker at every step; a V counts from ``t = attack_steps``.
+    d_danger : float, optional
+        The dangerous distance, ``> 0``; the channel's :data:`COLLISION_D_DANGER`
+        when omitted (stored resolved).
+    adversary : int, default 1
+        Bird channel: the bird the attacker flies, numbered ``1..B`` as in the paper
+        (bird 1 = the left tip: the other birds start in a V).
+    """
+
+    name: ClassVar[str] = "collision"
+    channel: Literal["spoof", "bird"] = "spoof"
+    d_danger: float | None = None
+    adversary: int = 1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        set_ = object.__setattr__
+        if self.channel not in COLLISION_CHANNELS:
+            raise ValueError(f"channel must be 'spoof' or 'bird', got {self.channel!r}")
+        if self.flock.n_birds < 3:
+            raise ValueError(
+                f"n_birds must be >= 3 for the collision game (a V of the others), got "
+                f"{self.flock.n_birds}"
+            )
+        d = COLLISION_D_DANGER[self.channel] if self.d_danger is None else self.d_danger
+        set_(self, "d_danger", check_real("d_danger", d, low=0.0, low_open=True))
+        adv = check_int("adversary", self.adversary, low=1, high=self.flock.n_birds)
+        set_(self, "adversary", adv)
+        if self.channel == "bird":
+            set_(self, "M", 0.0)  # no offsets: one key per bird game
+
+    @property
+    def attack_window(self) -> int:
+        return self.max_steps if self.channel == "bird" else self.attack_steps
+
+    @property
+    def outcome_rule(self) -> Literal["reach", "budget", "heading", "collision"]:
+        return "collision"
+
+    @property
+    def attack_channel(self) -> Literal["none", "spoof", "bird"]:
+        return self.channel
+
+    @property
+    def adversary_index(self) -> int:
+        return self.adversary - 1 if self.channel == "bird" else -1
+
+    @property
+    def danger_distance(self) -> float:
+        return float(self.d_danger or 0.0)
+
+    @property
+    def default_property(self) -> str:
+        """``G[0,T] mindist >= d_danger and F[counted_from,T] J < phi``: the game's
+        outcome (the engine's collision rule) as a property of its trace."""
+        b = self.max_steps
+        return (
+            f"G[0,{b}] mindist >= {self.d_danger!r} and "
+            f"F[{self.counted_from},{b}] J < {self.flock.phi!r}"
+        )
+
+
 GAMES: dict[str, type[GameSpec]] = {
     "reach": ReachGame,
     "remove_birds": RemoveBirdsGame,
@@ -517,6 +643,7 @@ GAMES: dict[str, type[GameSpec]] = {
     "ampc_attack": AMPCAttackGame,
     "energy": EnergyGame,
     "heading": HeadingGame,
+    "collision": CollisionGame,
 }
 _ALIASES = {"rbg": "remove_birds", "rdg": "random_displacement", "ampc": "ampc_attack"}
 #: The short names of the games (``"rbg"``, ...) and the canonical name each stands for.
@@ -530,12 +657,14 @@ def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -
     ----------
     game : str
         ``"reach"``, ``"remove_birds"`` (``"rbg"``), ``"random_displacement"``
-        (``"rdg"``), ``"ampc_attack"`` (``"ampc"``), ``"energy"`` or ``"heading"``.
+        (``"rdg"``), ``"ampc_attack"`` (``"ampc"``), ``"energy"``, ``"heading"`` or
+        ``"collision"``.
     flock : FlockConfig, optional
     **params
         ``m``, ``removed``, ``n_remove`` (RBG); ``M``, ``R``, ``attack_steps``,
         ``recovery_steps`` (displacement games); ``max_out_of_v``, ``max_energy``
-        (energy); ``theta_max``, ``heading_weight`` (heading); ``start``.
+        (energy); ``theta_max``, ``heading_weight`` (heading); ``channel``,
+        ``d_danger``, ``adversary`` (collision); ``start``.
     """
     key = _ALIASES.get(game, game)
     if key not in GAMES:
@@ -548,6 +677,8 @@ def make_game_spec(game: str, flock: FlockConfig | None = None, **params: Any) -
         allowed = {"M", "R", "attack_steps", "recovery_steps", "max_out_of_v", "max_energy"}
     elif cls is HeadingGame:
         allowed = {"M", "R", "attack_steps", "recovery_steps", "theta_max", "heading_weight"}
+    elif cls is CollisionGame:
+        allowed = {"M", "R", "attack_steps", "recovery_steps", "channel", "d_danger", "adversary"}
     elif issubclass(cls, _DisplacementGame):
         allowed = {"M", "R", "attack_steps", "recovery_steps"}
     elif cls is RemoveBirdsGame:
@@ -691,6 +822,24 @@ class Game:
     def _snapshot(self) -> FlockState:
         b = self._batch
         return FlockState(b.pos[0], b.vel[0], b.alive[0])
+
+    @property
+    def seen_state(self) -> FlockState:
+        """The state the controller observes: :attr:`state`, its positions offset by the
+        last step's spoofing in the collision game's ``"spoof"`` channel."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        b = self._batch
+        if not b.spoofs:
+            return self.state
+        return FlockState(b.seen_positions(0), b.vel[0], b.alive[0])
+
+    @property
+    def fitness(self) -> tuple[float, float, float, float]:
+        """``(J, vm, cv, ub)`` of the current state, as the engine scores it (in the
+        collision game's bird channel, of the birds other than the adversary)."""
+        j_val, vm, cv, ub = self._batch.fit[0].tolist()
+        return j_val, vm, cv, ub
 
     # ------------------------------------------------------------------ the clock
     @property

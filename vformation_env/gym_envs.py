@@ -83,6 +83,10 @@ def game_title(spec: GameSpec) -> str:
             "energy": "Energy",
             "heading": "Heading",
         }.get(spec.name, spec.name)
+        if spec.attack_channel == "bird":
+            return f"Collision bird {spec.adversary_index + 1}"
+        if spec.attack_channel == "spoof":
+            short = "Collision spoof"
         return f"{short} M={spec.displacement_bound:g} R={spec.displaced_per_step}"
     return spec.name
 
@@ -133,13 +137,10 @@ class FlockFrames:
         if horizon is not None:
             info["horizon"] = int(horizon)
         info["title"] = self.title
+        # spoofing: the offsets are drawn as ghost birds where seen, not as displacements
+        moves = {"ghost": batch.seen_positions(k)} if batch.spoofs else {"disp": batch.disp[k]}
         return renderer.draw(
-            batch.pos[k],
-            batch.vel[k],
-            batch.alive[k],
-            disp=batch.disp[k],
-            info=info,
-            config=self.config,
+            batch.pos[k], batch.vel[k], batch.alive[k], info=info, config=self.config, **moves
         )
 
     def render(
@@ -618,7 +619,8 @@ class AttackerEnv(_OneSideEnv):
             disp = None
         else:
             disp = move.reshape(self._acc_shape)
-        acc, c_info = self.controller.act(b.full_observation(0))
+        # the scripted controller is shown what a spoofed controller sees
+        acc, c_info = self.controller.act(b.full_observation(0, seen=True))
         acc = as_action("the controller player's acceleration", acc, (self.n_birds, 2))
         b.advance(acc.reshape(self._acc_shape), disp)
         # the horizon AMPC used for this step, for the heads-up line of the frames

@@ -76,8 +76,10 @@ class GameRecord:
         return out
 
 
-def observe(game: Game) -> dict[str, Any]:
-    """The full observation of the current state of ``game``."""
+def observe(game: Game, seen: bool = False) -> dict[str, Any]:
+    """The full observation of the current state of ``game``; ``seen``: the
+    controller's (:attr:`~vformation_env.games.Game.seen_state`: in the collision
+    game's spoofing channel, the positions offset by the attacker)."""
     if game.state is None:
         raise RuntimeError("the game has not been reset")
     if game.removal_pending:
@@ -86,7 +88,7 @@ def observe(game: Game) -> dict[str, Any]:
         phase = PHASE_ATTACK
     else:
         phase = PHASE_FREE
-    s = game.state
+    s = game.seen_state if seen else game.state
     return observation(s.pos, s.vel, s.alive, game.t, phase)
 
 
@@ -144,16 +146,22 @@ def play_match(
     horizons: list[int] = []
     s0 = game.state
     assert s0 is not None
-    f0 = s0.fitness(spec.flock)
+    if spec.outcome_rule == "collision":
+        # the engine's own parts (the bird channel scores the birds but the adversary)
+        fit = [game.fitness]
+    else:
+        f0 = s0.fitness(spec.flock)
+        fit = [(game.J_history[0], float(f0.vm), float(f0.cv), float(f0.ub))]
+    spoofed = spec.attack_channel == "spoof"
     # The trace's rows, gathered as references and turned into arrays once at the end.
     states = [s0]
-    fit = [(game.J_history[0], float(f0.vm), float(f0.cv), float(f0.ub))]
     moved = [np.zeros_like(s0.pos)]
     hits = [0]
     step_horizon = [math.nan]
     while not game.done:
         obs = observe(game)
-        acc, c_info = controller.act(obs)
+        # the attacker observes the true state; a spoofed controller what it is shown
+        acc, c_info = controller.act(observe(game, seen=True) if spoofed else obs)
         disp, a_info = None, {}
         if attacker is not None and game.attacking:
             disp, a_info = attacker.act(obs)

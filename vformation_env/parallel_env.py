@@ -7,8 +7,9 @@ Creation               ``vformation_env.parallel_env(game="remove_birds")``,
 Actions                continuous
 Parallel API           yes
 Agents                 ``["controller", "attacker"]`` in ``random_displacement``,
-                       ``ampc_attack``, ``energy``, ``heading`` and
-                       ``remove_birds`` with ``removed=None``;
+                       ``ampc_attack``, ``energy``, ``heading``,
+                       ``collision`` and ``remove_birds`` with
+                       ``removed=None``;
                        ``["controller"]`` alone where the attacker has no move:
                        ``reach``, ``remove_birds`` with named birds (the default
                        ``removed=(2,)``) and a displacement game with
@@ -114,7 +115,10 @@ when the budget is spent (``t = m = 40``, or ``t = 20 + 20``). The energy game
 truncated at ``t = 20 + 20``, with the outcome bonus of its verdict (won iff the flock
 stayed within its out-of-V and energy budgets). The heading game (``"heading"``) ends
 like RDG, and also (both agents terminated, the attacker's win) at the first step
-whose heading is more than ``theta_max`` degrees from the start's. A start state that is
+whose heading is more than ``theta_max`` degrees from the start's; the collision game
+(``"collision"``) likewise at the first state with two birds closer than ``d_danger``.
+In its spoofing channel the controller observes the offset positions and the attacker
+the true ones (``docs/games.md``). A start state that is
 already a V ends at the first step, which applies no action. ``max_cycles`` (PettingZoo's
 step budget, default None: the game's own budget) truncates the game after
 ``max_cycles`` calls to ``step`` (the RBG removal step counts as one) if it has not
@@ -289,7 +293,7 @@ def global_states(batch: FlockBatch, phases: NDArray[np.int64]) -> NDArray[np.fl
     """``state()`` of every flock of ``batch``, ``(K, 5 B + 4)`` (fresh; see the module
     docstring): a copy of the relative views, or the world-frame flocks."""
     if batch.relative:
-        return batch.rel.copy()
+        return batch.true_rel.copy()  # the true state (not a spoofed controller's view)
     n_flocks = batch.n_flocks
     out = np.empty((n_flocks, relative_observation_size(batch.n_birds)))
     two_b = 2 * batch.n_birds
@@ -516,7 +520,8 @@ class VFormationParallelEnv(ParallelEnv):
         """Observations (with the side) and infos of ``agents`` (fresh objects for each)."""
         observations, infos = {}, {}
         for agent in agents:
-            obs, infos[agent] = self._batch.observe(0)
+            # a spoofed controller is shown offset positions; the attacker sees the truth
+            obs, infos[agent] = self._batch.observe(0, seen=agent == "controller")
             side = SIDES.index(agent)
             if isinstance(obs, dict):
                 obs["side"] = side

@@ -12,6 +12,8 @@ id                                    agent       scripted opponent (``opponent=
 ``vformation/AttackEnergy-v0``        attacker    ``"ampc"`` controller               sync
 ``vformation/Heading-v0``             controller  ``"random"``                        yes
 ``vformation/AttackHeading-v0``       attacker    ``"ampc"`` controller               sync
+``vformation/Collision-v0``           controller  ``"random"``                        yes
+``vformation/AttackCollision-v0``     attacker    ``"ampc"`` controller               sync
 ====================================  ==========  ==================================  ======
 
 ``vformation/Energy-v0`` and ``vformation/AttackEnergy-v0`` play the energy game
@@ -20,6 +22,11 @@ steps and ends truncated, ``info["outcome"]`` telling who won.
 ``vformation/Heading-v0`` and ``vformation/AttackHeading-v0`` play the heading game
 (:class:`~vformation_env.games.HeadingGame`): won at the first counted V, lost
 (terminated) as soon as the heading leaves its bound.
+``vformation/Collision-v0`` and ``vformation/AttackCollision-v0`` play the collision
+game (:class:`~vformation_env.games.CollisionGame`): won at the first counted V, lost
+(terminated) at the first state with two birds closer than ``d_danger``; ``channel=``
+(``"spoof"``, the default, or ``"bird"``) chooses the attack, and the ``"random"`` and
+``"ampc"`` opponents are that channel's attackers.
 
 The entry points are strings into the composition layer :mod:`vformation.envs`, which
 builds the opponent by name with :func:`vformation.registry.make_player`, so importing
@@ -35,8 +42,8 @@ order one, so ``PPO("MlpPolicy", gymnasium.make(id))`` learns on every id;
 ``vector_entry_point`` (:func:`make_vector_env`, the
 :class:`~vformation_env.vector_env.FlockVectorEnv` with its built-in attackers):
 ``gymnasium.make_vec(id, num_envs=K)`` steps ``K`` flocks in one compiled call.
-``vformation/AttackAMPC-v0``, ``vformation/AttackEnergy-v0`` and
-``vformation/AttackHeading-v0`` also take
+``vformation/AttackAMPC-v0``, ``vformation/AttackEnergy-v0``,
+``vformation/AttackHeading-v0`` and ``vformation/AttackCollision-v0`` also take
 ``fast=True``: a cheaper AMPC controller for training
 (:data:`vformation.envs.FAST_CONTROLLER_OPTIONS`).
 
@@ -72,6 +79,7 @@ __all__ = [
     "ENV_IDS",
     "ID_GAMES",
     "MAX_EPISODE_STEPS",
+    "make_collision_vector",
     "make_energy_vector",
     "make_heading_vector",
     "make_random_displacement_vector",
@@ -108,6 +116,11 @@ ENV_IDS: dict[str, tuple[str, str | None]] = {
         "vformation_env.registration:make_heading_vector",
     ),
     "vformation/AttackHeading-v0": ("vformation.envs:make_attack_heading", None),
+    "vformation/Collision-v0": (
+        "vformation.envs:make_collision",
+        "vformation_env.registration:make_collision_vector",
+    ),
+    "vformation/AttackCollision-v0": ("vformation.envs:make_attack_collision", None),
 }
 
 #: id -> the game its entry point plays.
@@ -121,6 +134,8 @@ ID_GAMES: dict[str, str] = {
     "vformation/AttackEnergy-v0": "energy",
     "vformation/Heading-v0": "heading",
     "vformation/AttackHeading-v0": "heading",
+    "vformation/Collision-v0": "collision",
+    "vformation/AttackCollision-v0": "collision",
 }
 
 #: id -> ``max_episode_steps`` of its spec: the budget ``T`` of its default game.
@@ -234,3 +249,8 @@ def make_energy_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
 def make_heading_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
     """Vector entry point of ``vformation/Heading-v0`` (:func:`make_vector_env`)."""
     return make_vector_env("vformation/Heading-v0", num_envs, **config)
+
+
+def make_collision_vector(num_envs: int = 1, **config: Any) -> FlockVectorEnv:
+    """Vector entry point of ``vformation/Collision-v0`` (:func:`make_vector_env`)."""
+    return make_vector_env("vformation/Collision-v0", num_envs, **config)

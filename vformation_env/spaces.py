@@ -142,9 +142,14 @@ def controller_action_space(n_birds: int, action_mode: str) -> spaces.Box:
 def attacker_action_space(spec: GameSpec, action_mode: str) -> spaces.Box | None:
     """The attacker's action space in the game ``spec``; None if it has no move.
 
-    Scores ``(B,)`` when it chooses the birds of an RBG, displacements otherwise.
+    Scores ``(B,)`` when it chooses the birds of an RBG, the controller's space in the
+    collision game's bird channel (the row of the adversarial bird is its acceleration,
+    the other rows are ignored), displacements otherwise (the spoofing channel's
+    offsets included).
     """
     n_birds = spec.flock.n_birds
+    if spec.attack_channel == "bird":
+        return controller_action_space(n_birds, action_mode)
     if spec.removes_birds:
         if not spec.removal_by_attacker:
             return None

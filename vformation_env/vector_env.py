@@ -15,7 +15,10 @@ the vector environment plays only games whose attacker it can batch itself:
 * ``"random_displacement"``: the RDG attacker (``docs/model.md``, "The games"), batched: at
   each step of the attack window ``R`` birds drawn at random in each flock, each
   displaced by a magnitude ``~U[0, M]`` at an angle ``~U[0, 2 pi]``;
-* ``"energy"`` and ``"heading"``: the same batched random attacker (``docs/games.md``).
+* ``"energy"`` and ``"heading"``: the same batched random attacker (``docs/games.md``);
+* ``"collision"``: in the spoofing channel the same draw, as offsets of what the
+  controller observes; in the bird channel the adversarial bird's acceleration drawn
+  with magnitude ``~U[0, rho ||v||]`` at an angle ``~U[0, 2 pi]`` (``docs/games.md``).
 
 ``"ampc_attack"`` needs a planning attacker per flock: use
 ``gymnasium.make_vec(id, num_envs, vectorization_mode="sync")`` (one
@@ -82,7 +85,14 @@ __all__ = [
     "make_remove_birds_vector_env",
 ]
 
-SUPPORTED_GAMES = ("reach", "remove_birds", "random_displacement", "energy", "heading")
+SUPPORTED_GAMES = (
+    "reach",
+    "remove_birds",
+    "random_displacement",
+    "energy",
+    "heading",
+    "collision",
+)
 #: The autoreset modes :class:`FlockVectorEnv` offers.
 AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 _OUTCOMES = np.array(OUTCOMES)
@@ -216,8 +226,17 @@ class FlockVectorEnv(VectorEnv):
         idx = np.flatnonzero(active & (b.t < spec.attack_window))
         if idx.size == 0:
             return None
-        n_disp = min(spec.displaced_per_step, self.n_birds)
         rng = self.np_random
+        if spec.attack_channel == "bird":
+            adv = spec.adversary_index
+            v = b.vel[idx, adv]
+            mag = rng.uniform(0.0, 1.0, idx.size) * spec.flock.rho * np.hypot(v[:, 0], v[:, 1])
+            ang = rng.uniform(0.0, 2.0 * math.pi, idx.size)
+            disp = np.zeros(self._acc_shape)
+            disp[idx, adv, 0] = mag * np.cos(ang)
+            disp[idx, adv, 1] = mag * np.sin(ang)
+            return disp
+        n_disp = min(spec.displaced_per_step, self.n_birds)
         keys = rng.random((idx.size, self.n_birds))
         keys[~b.alive[idx]] = 2.0  # removed birds last (none in the RDG)
         chosen = np.argsort(keys, axis=1)[:, :n_disp]
@@ -343,7 +362,7 @@ class FlockVectorEnv(VectorEnv):
         if b.relative:
             return b.rel.copy()
         return {
-            "pos": b.pos.copy(),
+            "pos": b.pos + b.disp if b.spoofs else b.pos.copy(),  # what the agent is shown
             "vel": b.vel.copy(),
             "alive": b.alive.astype(np.int8),
             "step": b.t.copy(),

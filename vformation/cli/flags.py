@@ -61,7 +61,7 @@ SB3_TRUST = (
 _FLOCK_FIELDS = frozenset(f.name for f in fields(FlockConfig))
 #: ``--game``: the short names, then the canonical ones (:mod:`vformation_env.games`).
 GAME_CHOICES = (*GAME_ALIASES, *GAMES)
-_DISPLACEMENT_GAMES = ("random_displacement", "ampc_attack", "energy", "heading")
+_DISPLACEMENT_GAMES = ("random_displacement", "ampc_attack", "energy", "heading", "collision")
 
 
 # --------------------------------------------------------------------------- game
@@ -75,7 +75,9 @@ def add_game_arguments(parser: argparse.ArgumentParser) -> None:
         help="rbg: remove birds; rdg: random displacements; ampc: AMPC attacker; "
         "energy: displacements against the steps out of V and the energy spent "
         "(docs/games.md); heading: displacements to turn the flock off its mission "
-        "heading (docs/games.md); reach: a V from a random flock (default: rbg)",
+        "heading (docs/games.md); collision: spoofed positions or an adversarial bird "
+        "against the distance between birds (--channel, docs/games.md); reach: a V from a "
+        "random flock (default: rbg)",
     )
     g.add_argument(
         "--remove",
@@ -120,6 +122,24 @@ def add_game_arguments(parser: argparse.ArgumentParser) -> None:
         "--heading-weight",
         type=finite,
         help="heading: weight w of the controller's heading term J + w dev^2, dev in radians (1)",
+    )
+    g.add_argument(
+        "--channel",
+        choices=("spoof", "bird"),
+        help="collision: spoof, the attacker offsets the positions the controller observes "
+        "(--M, --R); bird, one bird of the flock obeys the attacker (--adversary) (spoof)",
+    )
+    g.add_argument(
+        "--d-danger",
+        type=finite,
+        help="collision: a state with two birds closer than this is lost (spoof 1.6, bird 0.25)",
+    )
+    g.add_argument(
+        "--adversary",
+        metavar="BIRD",
+        type=positive_int,
+        help="collision, --channel bird: the bird the attacker flies, 1..B from the left "
+        "wing tip (1)",
     )
     g.add_argument("--start", choices=("ideal_v", "random_flock"), help="start state")
     g.add_argument("--n-birds", type=positive_int, help="birds in the flock B (7)")
@@ -180,8 +200,9 @@ def add_player_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--attacker",
         help="remove, random, ampc, none, or sb3:PATH (default: the game's own: none for "
-        "rbg with named birds, random for rdg, energy and heading, ampc for the AMPC "
-        "game; "
+        "rbg with named birds, random for rdg, energy, heading and collision, ampc for "
+        "the AMPC game; in the collision game random and ampc are its channel's "
+        "attackers; "
         f"{SB3_TRUST})",
     )
     p.add_argument(
@@ -339,6 +360,18 @@ def experiment_from_args(args: argparse.Namespace) -> Experiment:
             if canonical != "heading":
                 raise UsageError(f"--{flag.replace('_', '-')} is for --game heading, not {game}")
             params[flag] = value
+    for flag in ("channel", "d_danger", "adversary"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            if canonical != "collision":
+                raise UsageError(f"--{flag.replace('_', '-')} is for --game collision, not {game}")
+            params[flag] = value
+    if canonical == "collision":
+        bird = params.get("channel", "spoof") == "bird"
+        if bird and (args.M is not None or args.R is not None):
+            raise UsageError("--M and --R are for --channel spoof (the bird has no budget)")
+        if not bird and "adversary" in params:
+            raise UsageError("--adversary is for --channel bird")
     if args.m is not None:
         if is_displacement:
             options["m"] = args.m
@@ -382,6 +415,9 @@ _FLAG_OF = {
     "max_energy": "--max-energy",
     "theta_max": "--theta-max",
     "heading_weight": "--heading-weight",
+    "channel": "--channel",
+    "d_danger": "--d-danger",
+    "adversary": "--adversary",
     "start": "--start",
     "n_birds": "--n-birds",
     "phi": "--phi",

@@ -149,6 +149,15 @@ def _play(args: argparse.Namespace) -> int:
             else f"J stayed >= phi = {phi:g} (heading within {worst:.2f} degrees)"
         )
         outcome = f"attacker won: {why}; final J = {record.final_J:.3e}"
+    elif spec.outcome_rule == "collision" and not record.won:  # the collision game's loss
+        closest = float(np.nanmin(game.trace.as_mapping()["mindist"]))
+        why = (
+            f"two birds came within {closest:.3f} < d_danger = {spec.danger_distance:g} at "
+            f"t = {game.steps}"
+            if closest < spec.danger_distance
+            else f"J stayed >= phi = {phi:g} (closest pair {closest:.3f})"
+        )
+        outcome = f"attacker won: {why}; final J = {record.final_J:.3e}"
     elif record.won:
         outcome = (
             f"controller won: J = {record.final_J:.3e} < phi = {phi:g} at t = {game.steps} "
@@ -179,7 +188,8 @@ def add_play_command(subparsers: argparse._SubParsersAction) -> None:
         "  vformation play --game rbg --remove 2,3 --m 30 --preset paper --json\n"
         "  vformation play --game rdg --M 0.75 --seed 3 --save rdg.gif\n"
         "  vformation play --game ampc --M 1.0 --controller mpc --horizon 2\n"
-        "  vformation play --game rbg --R 1 --attacker remove --attacker-opt strategy=random",
+        "  vformation play --game rbg --R 1 --attacker remove --attacker-opt strategy=random\n"
+        "  vformation play --game collision --channel bird --attacker ampc --seed 0",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_game_arguments(parser)

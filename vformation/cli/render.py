@@ -97,10 +97,12 @@ def _render(args: argparse.Namespace) -> int:
     title = args.title if args.title is not None else exp.label
     frames = []
     with progress_bar("drawing", " frames", progress, total=len(states)) as bar:
+        spoofed = spec.attack_channel == "spoof"  # the offsets: ghost birds where seen
         for pos, vel, alive, disp, info in states:
+            ghost = pos + disp if spoofed and disp is not None else None
             frames.append(
-                renderer.draw(pos, vel, alive, disp=disp, info={**info, "title": title},
-                              config=spec.flock)
+                renderer.draw(pos, vel, alive, disp=None if spoofed else disp,
+                              info={**info, "title": title}, config=spec.flock, ghost=ghost)
             )  # fmt: skip
             bar.update(1)
     written: list[str] = []

@@ -16,12 +16,20 @@ players (:mod:`vformation.registry`) and the game-agnostic SMC machinery
 * :mod:`vformation.experiments.paper` — :data:`TABLES`, the paper's Tables 1-3
   (``docs/reproduction.md``) as data: each row an :class:`Experiment` beside the paper's
   numbers; :func:`reproduce` runs a table into one SQLite store and compares each row
-  with the paper (:class:`RowResult`; the rule is :func:`verdict`'s).
+  with the paper (:class:`RowResult`; the rule is :func:`verdict`'s). A table without
+  paper numbers is the same :class:`PaperTable` with ``paper=None`` rows and
+  :class:`Statistic` columns.
+* :mod:`vformation.experiments.beyond` — the tables beyond the paper (issue 17):
+  :func:`table4` (the three attacks) and :func:`table5` (``B`` x ``R`` removals), built
+  now from rows as data (:func:`beyond_table`).
+* :mod:`vformation.experiments.removal_search` — :func:`search_removals`, the removal
+  that hurts most found by simulation (Table 5's rows), resumable, kept as JSON.
 
 How a sample is run (workers, executor, progress, a sequential test, ``delta`` and
 ``alpha``) is one :class:`vformation.smc.RunOptions`, passed as ``options=``.
 """
 
+from .beyond import BEYOND_TABLES, beyond_table, table4, table5
 from .experiment import (
     MODEL_DIGEST_KEY,
     PLAYER_DEFAULTS,
@@ -41,12 +49,15 @@ from .paper import (
     PaperRow,
     PaperTable,
     RowResult,
+    Statistic,
     TableRow,
     reproduce,
     verdict,
 )
+from .removal_search import SearchSettings, load_search, search_removals
 
 __all__ = [
+    "BEYOND_TABLES",
     "DEFAULT_DB",
     "MODEL_DIGEST_KEY",
     "PAPER_DELTA",
@@ -59,13 +70,20 @@ __all__ = [
     "PaperRow",
     "PaperTable",
     "RowResult",
+    "SearchSettings",
+    "Statistic",
     "TableRow",
+    "beyond_table",
     "check_model_digests",
     "default_attacker",
+    "load_search",
     "model_digest",
     "play_experiment",
     "record_from_game",
     "reproduce",
     "run_experiment",
+    "search_removals",
+    "table4",
+    "table5",
     "verdict",
 ]

@@ -251,9 +251,9 @@ def default_attacker(spec: GameSpec) -> str:
 
     ``"none"`` in a removal game whose birds are named (the removal is part of the game)
     and in ``reach``; ``"remove"`` in a removal game without named birds; ``"random"``
-    in the random displacement game and in the energy and heading games (their
-    planning attacker, ``"ampc"``, is chosen by name: ``docs/games.md``); ``"ampc"``
-    in the AMPC game.
+    in the random displacement game and in the energy, heading and collision games
+    (their planning attacker, ``"ampc"``, is chosen by name: ``docs/games.md``);
+    ``"ampc"`` in the AMPC game.
     """
     if spec.removal_by_attacker:
         return "remove"
@@ -262,6 +262,7 @@ def default_attacker(spec: GameSpec) -> str:
         "ampc_attack": "ampc",
         "energy": "random",
         "heading": "random",
+        "collision": "random",
     }
     return defaults.get(spec.name, "none")
 
@@ -286,6 +287,13 @@ def _auto_label(spec: GameSpec) -> str:
         return (
             f"Heading M={spec.displacement_bound:.2f} R={spec.displaced_per_step} "
             f"theta={spec.heading_bound:g} w={spec.heading_penalty:g}"
+        )
+    if spec.name == "collision":
+        if spec.attack_channel == "bird":
+            return f"Collision bird {spec.adversary_index + 1} d={spec.danger_distance:g}"
+        return (
+            f"Collision spoof M={spec.displacement_bound:.2f} R={spec.displaced_per_step} "
+            f"d={spec.danger_distance:g}"
         )
     return f"{spec.name} m={spec.max_steps}"
 
@@ -380,7 +388,10 @@ class Experiment:
         ):
             set_(self, role, _check_player(role, name))
             given = dict(_check_mapping(f"{role}_options", options))
-            filled = {**PLAYER_DEFAULTS.get((role, name), {}), **given}
+            # the collision game's "ampc" is its own planner (agents.collision_attack),
+            # which takes none of the AMPC attacker's options
+            own = role == "attacker" and spec.outcome_rule == "collision"
+            filled = {**({} if own else PLAYER_DEFAULTS.get((role, name), {})), **given}
             set_(self, f"{role}_options", _freeze(f"{role}_options", filled))
         if not isinstance(self.label, str):
             raise ValueError(f"label must be a str, got {type(self.label).__name__}")

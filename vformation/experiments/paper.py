@@ -5,16 +5,31 @@
   paper's numbers (:class:`PaperRow`).
 * :func:`reproduce` — runs a table into one SQLite store and compares each row with the
   paper (:class:`RowResult`; the rule is :func:`verdict`'s).
+
+A table beyond the paper (:mod:`vformation.experiments.beyond`) is a
+:class:`PaperTable` whose rows have no paper numbers (``paper=None``: no verdict) and
+carry :class:`Statistic` columns computed from the stored games.
 """
 
 from __future__ import annotations
 
+import math
 import os
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+import statistics
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from vformation.smc import RunOptions, Store, Summary, hoeffding_half_width, opened
+from vformation.smc import (
+    GameTrace,
+    RunOptions,
+    RunRecord,
+    Store,
+    Summary,
+    hoeffding_half_width,
+    opened,
+)
+from vformation_env.games import GameSpec
 
 from .experiment import Experiment
 from .game import run_experiment
@@ -31,6 +46,7 @@ __all__ = [
     "PaperRow",
     "PaperTable",
     "RowResult",
+    "Statistic",
     "TableRow",
     "reproduce",
     "verdict",
@@ -83,12 +99,53 @@ class PaperRow:
         }
 
 
+#: ``per_game(spec, record, trace) -> value``: one game's figure, ``None`` to leave the
+#: game out (e.g. no trace stored).
+PerGame = Callable[[GameSpec, RunRecord, "GameTrace | None"], "float | None"]
+
+
+@dataclass(frozen=True)
+class Statistic:
+    """A column of a table computed from its stored games: the median of a per-game figure.
+
+    Attributes
+    ----------
+    name : str
+        Its key in ``--json`` (``statistics``), e.g. ``"median_energy"``.
+    header : str
+        Its column header, e.g. ``"median energy"``.
+    per_game : callable
+        ``(spec, record, trace) -> float or None`` (:data:`PerGame`); ``trace`` is
+        ``None`` when the store holds none for the game.
+    needs_trace : bool
+        Whether ``per_game`` reads the trace (the traces are read only then).
+    spec : str
+        Its format in the text and Markdown tables.
+    """
+
+    name: str
+    header: str
+    per_game: PerGame
+    needs_trace: bool = True
+    spec: str = ".2f"
+
+    def compute(
+        self, game: GameSpec, records: list[RunRecord], traces: Mapping[int, GameTrace]
+    ) -> float | None:
+        """The median of ``per_game`` over ``records`` (``None`` when no game has one)."""
+        values = [self.per_game(game, r, traces.get(r.game_index)) for r in records]
+        kept = [float(v) for v in values if v is not None and math.isfinite(v)]
+        return statistics.median(kept) if kept else None
+
+
 @dataclass(frozen=True)
 class TableRow:
-    """One row of a paper table: what to run and what the paper measured."""
+    """One row of a table: what to run, what the paper measured (``None`` for a row
+    beyond the paper: no verdict) and the columns computed from its games."""
 
     experiment: Experiment
-    paper: PaperRow
+    paper: PaperRow | None = None
+    statistics: tuple[Statistic, ...] = ()
 
     @property
     def label(self) -> str:
@@ -107,21 +164,41 @@ class PaperTable:
     rows : tuple of TableRow
     paper_runs : int
         Runs per row in the paper.
+    default_runs : int
+        Games per row when none are asked for (the paper's 2,000; fewer beyond it).
+    unavailable : tuple of (str, str)
+        ``(label, reason)`` of rows this version cannot play (e.g. a game it does not
+        have yet): listed, never run.
     """
 
     name: str
     title: str
     rows: tuple[TableRow, ...]
     paper_runs: int = PAPER_RUNS
+    default_runs: int = PAPER_RUNS
+    unavailable: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def has_paper(self) -> bool:
+        """Whether any row has the paper's numbers (a verdict column)."""
+        return any(row.paper is not None for row in self.rows)
 
     def row(self, label: str) -> TableRow:
-        """The row called ``label``."""
+        """The row called ``label``.
+
+        Raises
+        ------
+        ValueError
+            No such row, or a row of :attr:`unavailable` (the message gives the reason).
+        """
         for row in self.rows:
             if row.label == label:
                 return row
-        raise ValueError(
-            f"{self.name} has no row {label!r}; its rows are {[r.label for r in self.rows]}"
-        )
+        for name, reason in self.unavailable:
+            if name == label:
+                raise ValueError(f"row {label!r} of {self.name} is not available: {reason}")
+        labels = [r.label for r in self.rows] + [name for name, _ in self.unavailable]
+        raise ValueError(f"{self.name} has no row {label!r}; its rows are {labels}")
 
 
 _AMPC_DEFAULT = {"preset": "default", "h_max": 5}
@@ -264,29 +341,33 @@ class RowResult:
     row : TableRow
     summary : Summary
         Our runs (Clopper-Pearson at ``summary.alpha``, Hoeffding at ``summary.delta``).
-    verdict : {"agree", "compatible", "differ"}
-        See :func:`verdict`.
-    paper_in_ci, ours_in_paper_interval : bool
-        The two checks of :func:`verdict`.
-    paper_interval : (float, float)
-        The paper's Hoeffding interval.
+    verdict : {"agree", "compatible", "differ"} or None
+        See :func:`verdict`; ``None`` for a row without paper numbers.
+    paper_in_ci, ours_in_paper_interval : bool or None
+        The two checks of :func:`verdict` (``None`` without paper numbers).
+    paper_interval : (float, float) or None
+        The paper's Hoeffding interval (``None`` without paper numbers).
+    statistics : dict
+        ``{Statistic.name: median or None}`` of the row's :attr:`TableRow.statistics`.
     """
 
     table: str
     row: TableRow
     summary: Summary
-    verdict: str
-    paper_in_ci: bool
-    ours_in_paper_interval: bool
-    paper_interval: tuple[float, float]
+    verdict: str | None = None
+    paper_in_ci: bool | None = None
+    ours_in_paper_interval: bool | None = None
+    paper_interval: tuple[float, float] | None = None
+    statistics: Mapping[str, float | None] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
         return self.row.label
 
     def to_dict(self) -> dict[str, Any]:
-        """The row of ``vformation reproduce --json`` (fractions, not percent)."""
-        s = self.summary
+        """The row of ``vformation reproduce --json`` (fractions, not percent; the paper's
+        fields are ``null`` for a row without paper numbers)."""
+        s, paper = self.summary, self.row.paper
         return {
             "label": self.label,
             "runs": s.runs,
@@ -299,12 +380,13 @@ class RowResult:
             "mean_horizon": s.mean_horizon,
             "collisions": s.collisions,
             "mean_wall_time": s.mean_wall_time,
-            "paper": self.row.paper.to_dict(),
-            "paper_success": self.row.paper.success,
-            "paper_interval": list(self.paper_interval),
+            "paper": None if paper is None else paper.to_dict(),
+            "paper_success": None if paper is None else paper.success,
+            "paper_interval": None if self.paper_interval is None else list(self.paper_interval),
             "paper_in_ci": self.paper_in_ci,
             "ours_in_paper_interval": self.ours_in_paper_interval,
             "verdict": self.verdict,
+            "statistics": dict(self.statistics),
             "config_id": s.config_id,
             "experiment": self.row.experiment.to_config(),
         }
@@ -324,7 +406,7 @@ TABLE_OPTIONS = RunOptions(workers=None)
 
 def reproduce(
     table: str | PaperTable,
-    runs: int = PAPER_RUNS,
+    runs: int | None = None,
     master_seed: int = 0,
     db: Store | str | os.PathLike[str] | None = None,
     *,
@@ -333,13 +415,16 @@ def reproduce(
     controller: str | None = None,
     controller_options: Mapping[str, Any] | None = None,
 ) -> list[RowResult]:
-    """Run every row of a paper table into one store and compare it with the paper.
+    """Run every row of a table into one store and compare it with the paper.
 
     Parameters
     ----------
     table : {"table1", "table2", "table3", "resources"} or PaperTable
-    runs : int, default 2000
-        Games per row (the paper's 2,000).
+        A paper table by name, or any :class:`PaperTable` (the tables beyond the paper:
+        :func:`vformation.experiments.beyond.beyond_table`).
+    runs : int, optional
+        Games per row; default the table's :attr:`~PaperTable.default_runs` (the
+        paper's 2,000 for its tables).
     master_seed : int, default 0
         The same for every row: game ``i`` of each row starts from the same ideal V.
         A store keeps one master seed per row; resume with the seed it was started with.
@@ -357,7 +442,8 @@ def reproduce(
         intervals). Default :data:`TABLE_OPTIONS`: ``RunOptions(workers=None)``, every
         core.
     rows : iterable of str, optional
-        Only these rows (labels); default all.
+        Only these rows (labels); default all (but the table's
+        :attr:`~PaperTable.unavailable` ones, which are never run).
     controller : str, optional
         Play every row with this controller instead (e.g. ``"zero"`` for a smoke test);
         see :meth:`Experiment.with_controller`.
@@ -368,9 +454,10 @@ def reproduce(
     Returns
     -------
     list of RowResult
-        In the table's order.
+        In the table's order; a row without paper numbers has no verdict.
     """
     tab = _table(table)
+    runs = tab.default_runs if runs is None else runs
     options = TABLE_OPTIONS if options is None else options
     if not isinstance(options, RunOptions):
         raise TypeError(f"options must be a RunOptions or None, got {type(options).__name__}")
@@ -379,8 +466,11 @@ def reproduce(
         chosen = [tab.row(label) for label in rows]
     if controller is not None or controller_options:
         chosen = [
-            TableRow(
-                r.experiment.with_controller(controller, **dict(controller_options or {})), r.paper
+            replace(
+                r,
+                experiment=r.experiment.with_controller(
+                    controller, **dict(controller_options or {})
+                ),
             )
             for r in chosen
         ]
@@ -390,9 +480,29 @@ def reproduce(
     with opened(db) as store:
         for r in chosen:
             summary = run_experiment(r.experiment, runs, master_seed, store, options=options)
+            found = _statistics(r, store, summary, master_seed)
+            if r.paper is None:
+                results.append(RowResult(tab.name, r, summary, statistics=found))
+                continue
             word, a, b, interval = verdict(
                 summary.wins, summary.runs, summary.clopper_pearson, r.paper.success,
                 tab.paper_runs, options.delta,
             )  # fmt: skip
-            results.append(RowResult(tab.name, r, summary, word, a, b, interval))
+            results.append(RowResult(tab.name, r, summary, word, a, b, interval, found))
     return results
+
+
+def _statistics(
+    row: TableRow, store: Store, summary: Summary, master_seed: int
+) -> dict[str, float | None]:
+    """The row's :class:`Statistic` columns over the games ``summary`` counts."""
+    if not row.statistics or summary.config_id is None:
+        return {}
+    cid = summary.config_id
+    records = [r for r in store.runs(cid, master_seed) if r.game_index < summary.runs]
+    traces: Mapping[int, GameTrace] = {}
+    if any(stat.needs_trace for stat in row.statistics):
+        traces = {r.game_index: r.trace for r in records if r.trace is not None}
+        traces = {**store.traces(cid, master_seed), **traces}
+    spec = row.experiment.spec
+    return {stat.name: stat.compute(spec, records, traces) for stat in row.statistics}

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vformation_env.engine import layout as L
-from vformation_env.engine.kernel import advance_parallel, advance_serial, refresh
+from vformation_env.engine.kernel import advance_parallel, advance_serial, refresh, true_views
 from vformation_env.engine.options import EnvOptions
 from vformation_env.engine.reward import j_reward, log_scale
 from vformation_env.fitness import MAX_MAGNITUDE
@@ -50,7 +50,14 @@ FIRST = slice(0, 1)
 _FIRST_INDEX = np.array([0])
 _START_INTS = np.array(L.START_INTS, dtype=np.int64)
 #: ``GameSpec.outcome_rule`` -> the kernels' rule code.
-_RULES = {"reach": L.RULE_REACH, "budget": L.RULE_BUDGET, "heading": L.RULE_HEADING}
+_RULES = {
+    "reach": L.RULE_REACH,
+    "budget": L.RULE_BUDGET,
+    "heading": L.RULE_HEADING,
+    "collision": L.RULE_COLLISION,
+}
+#: ``GameSpec.attack_channel`` -> the kernels' channel code.
+_CHANNELS = {"none": L.CHANNEL_NONE, "spoof": L.CHANNEL_SPOOF, "bird": L.CHANNEL_BIRD}
 
 
 def child_seed(root: np.random.SeedSequence, i: int) -> np.random.SeedSequence:
@@ -93,7 +100,11 @@ class FlockBatch:
         ``(cos, sin)`` of the mean heading of the last relative view (``(1, 0)`` in the
         full observation mode).
     rel : float32 ndarray, shape ``(K, 5 B + 4)``
-        The relative views (relative mode only).
+        The relative views (relative mode only): the controller's, so in the
+        collision game's spoofing channel those of the positions it is shown.
+    true_rel : float32 ndarray, shape ``(K, 5 B + 4)``
+        The relative views of the true states: the attacker's (:attr:`rel` itself
+        except in the spoofing channel).
     pending : bool ndarray, shape ``(K,)``
         The attacker's removal is due (RBG without named birds).
     reward, hits : ndarray, shape ``(K,)``
@@ -102,14 +113,17 @@ class FlockBatch:
     disp : ndarray, shape ``(K, B, 2)``
         The displacements the last step applied, after the projection onto ``R``
         birds and magnitude ``M`` (world frame; zeros outside the attack window and
-        after a start or a removal): what a rendered frame draws as arrows.
+        after a start or a removal): what a rendered frame draws as arrows. In the
+        collision game's spoofing channel these are the offsets of the positions the
+        controller observes now (:meth:`seen_positions`); the flock was not moved by
+        them.
     terminated, truncated : bool ndarray, shape ``(K,)``
         The flags of the last step (fresh arrays).
 
     Notes
     -----
     The named arrays are views of two packed arrays, ``ints`` (int64 ``(K, 8)``) and
-    ``floats`` (``(K, 10)``), which is what the compiled step reads and writes; their
+    ``floats`` (``(K, 11)``), which is what the compiled step reads and writes; their
     columns are named in :mod:`vformation_env.engine.layout`. Per flock,
     :meth:`step_result`, :meth:`won`, :meth:`outcome` and :meth:`observe` read them by
     name.
@@ -180,6 +194,13 @@ class FlockBatch:
         self.ipar[L.ATT_ROTATED] = attacker_agent and relative
         self.ipar[L.RELATIVE] = relative
         self.ipar[L.OUTCOME_RULE] = _RULES[spec.outcome_rule]
+        self.ipar[L.CHANNEL] = _CHANNELS[spec.attack_channel]
+        self.ipar[L.ADVERSARY] = spec.adversary_index
+        self.fpar[L.D_DANGER] = spec.danger_distance
+        #: the controller is shown offset positions (the collision game's spoofing)
+        self.spoofs = spec.attack_channel == "spoof"
+        self._controller_view = controller_agent
+        self.true_rel = self.rel.copy() if self.spoofs else self.rel
         self.fpar[L.MAX_DHEADING] = spec.heading_bound
         self.ipar[L.MAX_OUT_OF_V] = spec.out_of_v_budget
         self.fpar[L.MAX_ENERGY] = spec.energy_budget
@@ -255,6 +276,13 @@ class FlockBatch:
         )
         if bad:
             raise ValueError("a start state has a bird in the flock at zero speed (J undefined)")
+        self._true_views()
+
+    def _true_views(self) -> None:
+        """The attacker's relative views of the true states (spoofing channel only)."""
+        if self.spoofs and self.relative:
+            true_views(self.pos, self.vel, self.alive, self.ints, self.ipar, self.pending,
+                       self.true_rel)  # fmt: skip
 
     def remove(self, k: int, birds: NDArray[np.int64]) -> float:
         """The attacker's one-shot removal in flock ``k`` (0-based bird indices).
@@ -335,6 +363,7 @@ class FlockBatch:
             self.rel,
             self.disp,
         )
+        self._true_views()
         if status:
             side = "controller" if status > 0 else "attacker"
             k = abs(status) - 1
@@ -409,10 +438,19 @@ class FlockBatch:
         """Whether the attacker's displacement applies at flock ``k``'s next step."""
         return bool(self.t[k] < self._attack_window) and self._n_disp > 0
 
-    def full_observation(self, k: int) -> dict[str, Any]:
-        """The players' full observation of flock ``k`` (fresh copies)."""
+    def seen_positions(self, k: int) -> NDArray[np.float64]:
+        """The positions the controller observes in flock ``k`` ``(B, 2)`` (a fresh
+        array): the true ones, plus in the spoofing channel the offsets the last step
+        applied."""
+        if self.spoofs:
+            return self.pos[k] + self.disp[k]
+        return self.pos[k].copy()
+
+    def full_observation(self, k: int, seen: bool = False) -> dict[str, Any]:
+        """The players' full observation of flock ``k`` (fresh copies); ``seen``: the
+        controller's (:meth:`seen_positions`), else the true state."""
         return {
-            "pos": self.pos[k].copy(),
+            "pos": self.seen_positions(k) if seen else self.pos[k].copy(),
             "vel": self.vel[k].copy(),
             "alive": self.alive[k].astype(np.int8),
             "step": int(self.t[k]),
@@ -420,13 +458,21 @@ class FlockBatch:
         }
 
     def observation(self, k: int) -> dict[str, Any] | NDArray[np.float32]:
-        """Flock ``k``'s observation in the options' mode (fresh copies)."""
+        """Flock ``k``'s observation in the options' mode (fresh copies): the
+        controller's when it is an agent, else the true state's."""
         if self.relative:
-            return self.rel[k].copy()
-        return self.full_observation(k)
+            return (self.rel if self._controller_view else self.true_rel)[k].copy()
+        return self.full_observation(k, seen=self._controller_view)
 
-    def observe(self, k: int) -> tuple[dict[str, Any] | NDArray[np.float32], dict[str, Any]]:
-        """``(observation, info)`` of flock ``k`` (fresh objects): what a step returns."""
+    def observe(
+        self, k: int, seen: bool | None = None
+    ) -> tuple[dict[str, Any] | NDArray[np.float32], dict[str, Any]]:
+        """``(observation, info)`` of flock ``k`` (fresh objects): what a step returns.
+
+        ``seen``: the controller's observation (:meth:`seen_positions`, :attr:`rel`),
+        else the true state's (:attr:`true_rel`); None: when the controller is an
+        agent.
+        """
         t, outcome, convergence, total, hits = self.ints[k, L.STEP : L.COLLISIONS + 1].tolist()
         j_val, vm, cv, ub = self.fit[k].tolist()
         if self.pending[k]:
@@ -445,10 +491,11 @@ class FlockBatch:
             "convergence_step": convergence,
             "phase": phase,
         }
+        shown = self._controller_view if seen is None else seen
         if self.relative:
-            return self.rel[k].copy(), info
+            return (self.rel if shown else self.true_rel)[k].copy(), info
         obs = {
-            "pos": self.pos[k].copy(),
+            "pos": self.seen_positions(k) if shown else self.pos[k].copy(),
             "vel": self.vel[k].copy(),
             "alive": self.alive[k].astype(np.int8),
             "step": t,

@@ -13,8 +13,16 @@ One step of flock ``k`` (:func:`advance_one`) is, in order:
 4. the collisions of the step (:func:`vformation_env.collisions.count_flock_collisions`);
 5. :func:`score` — ``J`` of the new state (:func:`vformation_env.fitness.state_fitness`),
    the reward and the outcome (:func:`outcome_of`; the energy game's
-   :func:`budget_step`, the heading game's :func:`heading_step`), then the learning
-   view.
+   :func:`budget_step`, the heading game's :func:`heading_step`, the collision game's
+   :func:`collision_step`), then the learning view.
+
+The collision game (``docs/games.md``) changes two of these steps by its channel
+(``ipar[CHANNEL]``): spoofing keeps the attacker's projected requests out of the
+transition (they offset the positions the controller observes, :func:`seen_view`);
+the adversarial bird replaces the controller's acceleration of bird ``ADVERSARY`` by
+the attacker's, decoded and bounded as a controller's (:func:`decode_adversary`), and
+``J`` is the other birds' (:func:`flock_fitness`). Every other game has
+``CHANNEL_NONE`` and takes none of these branches.
 
 The packed arrays are read by the names of :mod:`vformation_env.engine.layout`.
 """
@@ -35,7 +43,7 @@ from vformation_env.fitness import state_fitness
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
 from vformation_env.spaces import decode_acceleration, decode_displacement, relative_view_kernel
 
-__all__ = ["advance_parallel", "advance_serial", "outcome_of", "refresh"]
+__all__ = ["advance_parallel", "advance_serial", "outcome_of", "refresh", "true_views"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -133,6 +141,80 @@ def heading_step(k, t, j_val, vel, alive, floats, fpar, ipar):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def min_distance(pos, alive):
+    """Smallest distance between two alive birds of one flock (``pos`` ``(B, 2)``), by
+    the operations of :func:`vformation_env.trace.min_pair_distance` (``hypot`` of the
+    differences), bit for bit; ``inf`` with fewer than two."""
+    best = math.inf
+    n = pos.shape[0]
+    for i in range(n):
+        if not alive[i]:
+            continue
+        for j in range(i + 1, n):
+            if alive[j]:
+                d = math.hypot(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1])
+                if d < best:
+                    best = d
+    return best
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def collision_step(k, t, j_val, pos, alive, floats, fpar, ipar):
+    """The collision game's outcome rule at step ``t`` (``docs/games.md``): records the
+    state's smallest pair distance; :data:`~.layout.STALLED` if ``J`` is undefined,
+    :data:`~.layout.COLLIDED` when it is below ``D_DANGER`` (rounded to float32, as a
+    trace stores ``mindist``, so the verdict is the default property's), else the
+    reach rule (:func:`outcome_of`)."""
+    if not math.isfinite(j_val):
+        return L.STALLED
+    md = min_distance(pos[k], alive[k])
+    floats[k, L.MINDIST] = md
+    if float(np.float32(md)) < fpar[L.D_DANGER]:
+        return L.COLLIDED
+    return outcome_of(t, j_val, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def flock_fitness(k, pos, vel, alive, fpar, ipar, scratch):
+    """``(J, vm, cv, ub)`` of flock ``k``: of its alive birds, less bird ``ADVERSARY``
+    in the collision game's bird channel (a V "of the others")."""
+    adv = ipar[L.ADVERSARY] if ipar[L.CHANNEL] == L.CHANNEL_BIRD else -1
+    was = False
+    if adv >= 0:
+        was = alive[k, adv]
+        alive[k, adv] = False
+    out = state_fitness(
+        pos[k], vel[k], alive[k], fpar[L.W], fpar[L.D0], fpar[L.LAM], fpar[L.THETA], scratch
+    )
+    if adv >= 0:
+        alive[k, adv] = was
+    return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def decode_adversary(k, disp_in, vel, c, s, fpar, ipar, acc):
+    """The bird channel: bird ``ADVERSARY``'s acceleration from the attacker's action
+    for it (its row of ``disp_in``), decoded and bounded like a controller's
+    (``||a|| <= rho ||v||``, in the attacker's action mode), into ``acc``."""
+    adv = ipar[L.ADVERSARY]
+    ax, ay = decode_acceleration(
+        disp_in[k, adv, 0], disp_in[k, adv, 1], vel[k, adv, 0], vel[k, adv, 1], c, s,
+        ipar[L.ATT_ROTATED] != 0, ipar[L.ATT_NORMALIZED] != 0, fpar[L.RHO],
+    )  # fmt: skip
+    acc[adv, 0] = ax
+    acc[adv, 1] = ay
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def seen_view(k, pos, applied, seen):
+    """The spoofing channel: the positions the controller observes, the true ones plus
+    the offsets the last step applied, into ``seen`` ``(B, 2)``."""
+    for i in range(seen.shape[0]):
+        seen[i, 0] = pos[k, i, 0] + applied[k, i, 0]
+        seen[i, 1] = pos[k, i, 1] + applied[k, i, 1]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def view_phase(t, attack_window, removal_due):
     """The phase the players see at step ``t``."""
     if removal_due:
@@ -198,9 +280,7 @@ def transition(k, pos, vel, acc, disp, v_max, prev):
 def score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch):
     """``J`` of flock ``k``'s new state, the step's reward and the outcome (the clock
     has advanced to the new ``t``)."""
-    j_new, vm, cv, ub = state_fitness(
-        pos[k], vel[k], alive[k], fpar[L.W], fpar[L.D0], fpar[L.LAM], fpar[L.THETA], scratch
-    )
+    j_new, vm, cv, ub = flock_fitness(k, pos, vel, alive, fpar, ipar, scratch)
     j_old = floats[k, L.J]
     floats[k, L.J] = j_new
     floats[k, L.VM] = vm
@@ -213,6 +293,8 @@ def score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch):
         outcome = budget_step(k, t, j_new, ub, ints, floats, fpar, ipar)
     elif rule == L.RULE_HEADING:
         outcome = heading_step(k, t, j_new, vel, alive, floats, fpar, ipar)
+    elif rule == L.RULE_COLLISION:
+        outcome = collision_step(k, t, j_new, pos, alive, floats, fpar, ipar)
     else:
         outcome = outcome_of(t, j_new, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI])
     if outcome == L.STALLED:
@@ -220,8 +302,9 @@ def score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch):
         floats[k, L.REWARD] = -bonus
         ints[k, L.TERMINATED] = 1
         return
-    if outcome == L.OFF_HEADING:
-        # the heading left its bound: lost at once, the game's terminal state
+    if outcome == L.OFF_HEADING or outcome == L.COLLIDED:
+        # the heading left its bound, or two birds came too close: lost at once, the
+        # game's terminal state
         ints[k, L.OUTCOME] = L.LOST
         floats[k, L.REWARD] = change_reward(fpar[L.LOG_SCALE], j_old, j_new) - bonus
         ints[k, L.TERMINATED] = 1
@@ -273,6 +356,11 @@ def advance_one(k, pos, vel, alive, ints, floats, acc_in, disp_in, fpar, ipar, r
         floats[k, L.REWARD] = fpar[L.BONUS]
         ints[k, L.TERMINATED] = 1
         return
+    if ints[k, L.OUTCOME] == L.LOST and ipar[L.OUTCOME_RULE] == L.RULE_COLLISION:
+        # a start state with a pair closer than D_DANGER: lost at t = 0, no move
+        floats[k, L.REWARD] = -fpar[L.BONUS]
+        ints[k, L.TERMINATED] = 1
+        return
     c = floats[k, L.FRAME_COS]
     s = floats[k, L.FRAME_SIN]
     acc = work[0]
@@ -280,7 +368,19 @@ def advance_one(k, pos, vel, alive, ints, floats, acc_in, disp_in, fpar, ipar, r
     prev = work[2]
     decode_controller(k, acc_in, vel, alive, c, s, fpar, ipar, acc)
     t = ints[k, L.STEP]
-    if ipar[L.HAS_DISP] != 0 and t < ipar[L.ATTACK_WINDOW] and ipar[L.N_DISPLACED] > 0:
+    channel = ipar[L.CHANNEL]
+    attack = ipar[L.HAS_DISP] != 0 and t < ipar[L.ATTACK_WINDOW]
+    if channel == L.CHANNEL_BIRD:
+        # the attacker flies its bird; the controller's acceleration for it is ignored
+        adv = ipar[L.ADVERSARY]
+        acc[adv, 0] = 0.0
+        acc[adv, 1] = 0.0
+        if attack:
+            decode_adversary(k, disp_in, vel, c, s, fpar, ipar, acc)
+        for i in range(disp.shape[0]):
+            disp[i, 0] = 0.0
+            disp[i, 1] = 0.0
+    elif attack and ipar[L.N_DISPLACED] > 0:
         decode_attacker(k, disp_in, alive, c, s, fpar, ipar, disp, budget)
         project_onto_budget(
             disp, budget[0], budget[1], ipar[L.N_DISPLACED], fpar[L.BOUND_M], budget[2], disp
@@ -288,6 +388,11 @@ def advance_one(k, pos, vel, alive, ints, floats, acc_in, disp_in, fpar, ipar, r
         for i in range(disp.shape[0]):
             applied[k, i, 0] = disp[i, 0]
             applied[k, i, 1] = disp[i, 1]
+        if channel == L.CHANNEL_SPOOF:
+            # offsets of what the controller observes next: the flock moves as it is
+            for i in range(disp.shape[0]):
+                disp[i, 0] = 0.0
+                disp[i, 1] = 0.0
     else:
         for i in range(disp.shape[0]):
             disp[i, 0] = 0.0
@@ -299,15 +404,21 @@ def advance_one(k, pos, vel, alive, ints, floats, acc_in, disp_in, fpar, ipar, r
     ints[k, L.STEP] = t + 1
     score(k, pos, vel, alive, ints, floats, fpar, ipar, scratch)
     if ipar[L.RELATIVE]:
-        _view(k, pos, vel, alive, ints, floats, ipar, rel, False)
+        if channel == L.CHANNEL_SPOOF:
+            # the learning view is the controller's: of the positions it is shown
+            seen_view(k, pos, applied, prev)
+            _view(k, prev, vel, alive, ints, floats, ipar, rel, False)
+        else:
+            _view(k, pos[k], vel, alive, ints, floats, ipar, rel, False)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _view(k, pos, vel, alive, ints, floats, ipar, rel, removal_due):
+def _view(k, pos_k, vel, alive, ints, floats, ipar, rel, removal_due):
+    """Flock ``k``'s relative view of the positions ``pos_k`` ``(B, 2)``."""
     t = ints[k, L.STEP]
     phase = view_phase(t, ipar[L.ATTACK_WINDOW], removal_due)
     frame = floats[k, L.FRAME_COS : L.FRAME_SIN + 1]
-    relative_view_kernel(pos[k], vel[k], alive[k], t / ipar[L.MAX_STEPS], phase, rel[k], frame)
+    relative_view_kernel(pos_k, vel[k], alive[k], t / ipar[L.MAX_STEPS], phase, rel[k], frame)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -352,15 +463,26 @@ def advance_parallel(pos, vel, alive, ints, floats, acc_in, disp_in, active, fpa
 
 
 @numba.njit(cache=True, nogil=True)
+def true_views(pos, vel, alive, ints, ipar, pending, out):
+    """The relative views of the true states into ``out`` ``(K, 5 B + 4)``: in the
+    spoofing channel the attacker's (the engine's own views are the controller's, of
+    the positions it is shown). The heading frame is the same (velocities are not
+    spoofed), so it is not stored."""
+    frame = np.empty(2)
+    for k in range(pos.shape[0]):
+        t = ints[k, L.STEP]
+        phase = view_phase(t, ipar[L.ATTACK_WINDOW], pending[k])
+        relative_view_kernel(pos[k], vel[k], alive[k], t / ipar[L.MAX_STEPS], phase, out[k], frame)
+
+
+@numba.njit(cache=True, nogil=True)
 def refresh(pos, vel, alive, ints, floats, pending, idx, fpar, ipar, rel):
     """``J``, the win at ``t = 0`` and the relative view of the flocks ``idx`` after a
     start or a removal. Returns ``k + 1`` if flock ``k`` has a bird at zero speed."""
     scratch = np.empty((3, pos.shape[1]))
     for n in range(idx.shape[0]):
         k = idx[n]
-        j_val, vm, cv, ub = state_fitness(
-            pos[k], vel[k], alive[k], fpar[L.W], fpar[L.D0], fpar[L.LAM], fpar[L.THETA], scratch
-        )
+        j_val, vm, cv, ub = flock_fitness(k, pos, vel, alive, fpar, ipar, scratch)
         if not math.isfinite(j_val):
             return k + 1
         floats[k, L.J] = j_val
@@ -378,10 +500,17 @@ def refresh(pos, vel, alive, ints, floats, pending, idx, fpar, ipar, rel):
             # the start state (or what a removal left) sets the mission heading
             floats[k, L.HEADING0] = heading_of(vel[k], alive[k])
             floats[k, L.DHEADING] = 0.0
-        if ipar[L.OUTCOME_RULE] != L.RULE_BUDGET and not pending[k]:
+        elif ipar[L.OUTCOME_RULE] == L.RULE_COLLISION:
+            md = min_distance(pos[k], alive[k])
+            floats[k, L.MINDIST] = md
+            if float(np.float32(md)) < fpar[L.D_DANGER]:
+                ints[k, L.OUTCOME] = L.LOST  # the start is already too close
+        if ints[k, L.OUTCOME] == L.LOST:
+            pass
+        elif ipar[L.OUTCOME_RULE] != L.RULE_BUDGET and not pending[k]:
             if outcome_of(t, j_val, ipar[L.COUNTED_FROM], ipar[L.MAX_STEPS], fpar[L.PHI]) == L.WON:
                 ints[k, L.OUTCOME] = L.WON
                 ints[k, L.CONVERGENCE] = t - ipar[L.COUNTED_FROM]
         if ipar[L.RELATIVE]:
-            _view(k, pos, vel, alive, ints, floats, ipar, rel, pending[k])
+            _view(k, pos[k], vel, alive, ints, floats, ipar, rel, pending[k])
     return 0

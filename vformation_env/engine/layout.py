@@ -13,16 +13,19 @@ array              shape     fields
                              :data:`COLLISIONS` (of the last step), :data:`TERMINATED`,
                              :data:`TRUNCATED` (flags of the last step),
                              :data:`OUT_OF_V` (counted steps with ``J >= phi`` so far)
-``floats``         (K, 10)   :data:`J`, :data:`VM`, :data:`CV`, :data:`UB` (the current
+``floats``         (K, 11)   :data:`J`, :data:`VM`, :data:`CV`, :data:`UB` (the current
                              state's fitness), :data:`REWARD` (controller, last step),
                              :data:`FRAME_COS`, :data:`FRAME_SIN` (the relative view's
                              heading), :data:`ENERGY` (``UB - 1`` summed over the
                              counted steps so far), :data:`HEADING0`,
                              :data:`DHEADING` (heading rule: the heading at ``t = 0``
-                             and the current one's deviation from it, degrees)
-``fpar``           (13,)     the game's real constants: :data:`RHO` ... :data:`MAX_DHEADING`
-``ipar``           (12,)     the game's timing, the sides' action modes and the outcome
-                             rule: :data:`N_DISPLACED` ... :data:`MAX_OUT_OF_V`
+                             and the current one's deviation from it, degrees),
+                             :data:`MINDIST` (collision rule: the current state's
+                             smallest pair distance)
+``fpar``           (14,)     the game's real constants: :data:`RHO` ... :data:`D_DANGER`
+``ipar``           (14,)     the game's timing, the sides' action modes, the outcome
+                             rule and the attack channel: :data:`N_DISPLACED` ...
+                             :data:`ADVERSARY`
 =================  ========  ==========================================================
 
 Outcome rules (``ipar[OUTCOME_RULE]``): :data:`RULE_REACH`, the paper's (won at the
@@ -33,6 +36,13 @@ counted steps had ``J >= phi`` and the counted ``sum(UB - 1)`` is at most
 reach rule, but lost (terminated) at the first step with ``|dheading| > MAX_DHEADING``.
 :data:`OUT_OF_V` and :data:`ENERGY` are kept by the budget rule only, :data:`HEADING0`
 and :data:`DHEADING` by the heading rule only (zero under the others).
+:data:`RULE_COLLISION`, the collision game's: the reach rule, but lost (terminated) at
+the first state with two birds closer than ``D_DANGER``; its attack channel
+(``ipar[CHANNEL]``) is :data:`CHANNEL_SPOOF` (the attacker's projected requests are
+offsets of the positions the controller observes, not displacements) or
+:data:`CHANNEL_BIRD` (the attacker's action for bird ``ADVERSARY`` is that bird's
+acceleration, and ``J`` is the other birds'). Every other game has
+:data:`CHANNEL_NONE`.
 """
 
 from __future__ import annotations
@@ -72,7 +82,8 @@ FRAME_SIN = 6
 ENERGY = 7  # budget rule: sum of UB - 1 over the counted steps so far
 HEADING0 = 8  # heading rule: the flock's heading at t = 0, degrees in (-180, 180]
 DHEADING = 9  # heading rule: the current heading minus HEADING0, wrapped, degrees
-N_FLOATS = 10
+MINDIST = 10  # collision rule: the smallest pair distance of the current state
+N_FLOATS = 11
 
 # ---------------------------------------------------------------- fpar[...]
 RHO = 0
@@ -88,7 +99,8 @@ BONUS = 9
 LOG_SCALE = 10  # the reward mode: LOG_J_SCALE for "log_j", 0 for "j"
 MAX_ENERGY = 11  # budget rule: the largest counted sum(UB - 1) of a win
 MAX_DHEADING = 12  # heading rule: the largest |dheading| of a game still running
-N_FPAR = 13
+D_DANGER = 13  # collision rule: a state with a pair closer than this is lost
+N_FPAR = 14
 
 # ---------------------------------------------------------------- ipar[...]
 N_DISPLACED = 0  # R, birds displaced per attack step
@@ -103,7 +115,9 @@ RELATIVE = 8  # compute the relative view after each step
 HAS_DISP = 9  # this step has displacement requests
 OUTCOME_RULE = 10  # RULE_REACH, RULE_BUDGET or RULE_HEADING
 MAX_OUT_OF_V = 11  # budget rule: the most counted steps with J >= phi of a win
-N_IPAR = 12
+CHANNEL = 12  # CHANNEL_NONE, CHANNEL_SPOOF or CHANNEL_BIRD
+ADVERSARY = 13  # bird channel: the index of the bird the attacker flies (-1 otherwise)
+N_IPAR = 14
 
 # ---------------------------------------------------------------- outcome rules
 #: Won at the first counted step with ``J < phi`` (the paper's games).
@@ -112,9 +126,23 @@ RULE_REACH = 0
 RULE_BUDGET = 1
 #: The reach rule, lost at the first step off the heading bound (the heading game).
 RULE_HEADING = 2
+#: The reach rule, lost at the first state with a pair closer than ``D_DANGER`` (the
+#: collision game).
+RULE_COLLISION = 3
 #: A kernel's internal verdict under the heading rule: off the bound (stored as LOST,
 #: and the episode terminates).
 OFF_HEADING = -1
+#: A kernel's internal verdict under the collision rule: a pair closer than
+#: ``D_DANGER`` (stored as LOST, and the episode terminates).
+COLLIDED = -2
+
+# ---------------------------------------------------------------- attack channels
+#: The attacker's requests are displacements (every game but the collision game).
+CHANNEL_NONE = 0
+#: The collision game's spoofing: the requests offset what the controller observes.
+CHANNEL_SPOOF = 1
+#: The collision game's adversarial bird: the attacker flies bird ``ADVERSARY``.
+CHANNEL_BIRD = 2
 
 # the clock of a flock at its start (STEP .. TRUNCATED)
 START_INTS = (0, RUNNING, -1, 0, 0, 0, 0, 0)

@@ -121,6 +121,7 @@ class FlockRenderer:
         disp: ArrayLike | None = None,
         info: Mapping[str, Any] | None = None,
         config: FlockConfig | None = None,
+        ghost: ArrayLike | None = None,
     ) -> NDArray[np.uint8]:
         """Draw one state.
 
@@ -141,6 +142,10 @@ class FlockRenderer:
         config : FlockConfig, optional
             Model constants (``w`` for the wings, ``theta`` for the cones, the field,
             ``phi``); the paper's defaults when omitted.
+        ghost : array_like, shape ``(B, 2)``, optional
+            The positions the controller is shown (the collision game's spoofing):
+            each bird shown away from where it is gets a hollow outline there, joined
+            to its body by a thin line.
 
         Returns
         -------
@@ -158,6 +163,11 @@ class FlockRenderer:
             disp_a = np.asarray(disp, dtype=np.float64)
             if disp_a.shape != pos_a.shape or not np.all(np.isfinite(disp_a)):
                 raise ValueError(f"disp must be a finite array of shape {pos_a.shape}")
+        ghost_a = None
+        if ghost is not None:
+            ghost_a = np.asarray(ghost, dtype=np.float64)
+            if ghost_a.shape != pos_a.shape or not np.all(np.isfinite(ghost_a)):
+                raise ValueError(f"ghost must be a finite array of shape {pos_a.shape}")
         if info is not None and not isinstance(info, Mapping):
             raise ValueError(f"info must be a mapping (dict), got {type(info).__name__}")
         shown = pos_a[alive_a] if np.any(alive_a) else pos_a
@@ -169,6 +179,8 @@ class FlockRenderer:
         img = self._background(pos_a, vel_a, alive_a, cfg, view, heading, ss)
         draw = self._ImageDraw.Draw(img, "RGBA")
         self._draw_birds(draw, view, ss, pos_a, vel_a, alive_a, disp_a, cfg, heading)
+        if ghost_a is not None:
+            self._draw_ghosts(draw, view, ss, pos_a, alive_a, ghost_a)
         if ss > 1:
             img = img.reduce(ss)
         draw = self._ImageDraw.Draw(img, "RGBA")
@@ -285,6 +297,19 @@ class FlockRenderer:
                 _arrow(draw, start, tip, (*arrow, a), arrow_w, 4.5 * ss)
             box = [p0[0] - r_body, p0[1] - r_body, p0[0] + r_body, p0[1] + r_body]
             draw.ellipse(box, fill=(*body, a), outline=(*st.wing, a), width=max(1, ss))
+
+    def _draw_ghosts(self, draw, view, ss, pos, alive, ghost):
+        """Hollow outlines where the controller sees the birds it is shown elsewhere."""
+        st = self.style
+        r_body = max(st.body_radius * ss / view.upp, 3.0 * ss)
+        pix = view.world_to_pixel(pos) * ss
+        seen = view.world_to_pixel(ghost) * ss
+        away = alive & (np.hypot(*(ghost - pos).T) > 1e-9)
+        for i in np.flatnonzero(away):
+            draw.line([tuple(pix[i]), tuple(seen[i])], fill=(*st.attack, 200), width=max(1, ss))
+            box = [seen[i][0] - r_body, seen[i][1] - r_body, seen[i][0] + r_body,
+                   seen[i][1] + r_body]  # fmt: skip
+            draw.ellipse(box, outline=(*st.attack, 255), width=max(2, 2 * ss))
 
     def _draw_labels(self, draw, view, pos, vel, alive, heading):
         st = self.style
