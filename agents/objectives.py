@@ -53,15 +53,22 @@ of :func:`~vformation_env.collisions.state_collides`) and the fitness
 vectorises. The fitness scores a pair's clear-view or wash term only in the lanes
 where it can be non-zero, packed together when few lanes need it
 (:func:`vformation_env.lanes.chunk_fitness`; which lanes are scored together changes
-no value, so plans and games are those of the kernels before). They agree with the
-scalar model functions to about ``1e-15`` (``cos``, ``sin``, ``exp`` and ``atan`` are
-computed by the polynomials of :mod:`vformation_env.lanes`); the tests hold them to
-NumPy rollouts with the public functions.
+no value, so plans and games are those of the kernels before). The controller's
+kernel also skips the clear-view and wash passes of every planned state that cannot
+lower its plan's value: ``J`` is rounded as ``(VM^2 + CV^2) + (UB - 1)^2``, so
+``VM^2`` (from the velocities alone) is a lower bound, and a state whose bound is
+already at least the plan's lowest value so far cannot change the min
+(:data:`PRUNE_STATES`; the same values bit for bit, ``tests/test_bounds.py``).
+The kernels agree with the scalar model functions to about ``1e-15`` (``cos``,
+``sin``, ``exp`` and ``atan`` are computed by the polynomials of
+:mod:`vformation_env.lanes`); the tests hold them to NumPy rollouts with the public
+functions.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numba
@@ -75,7 +82,7 @@ from vformation_env.collisions import pair_collides
 from vformation_env.config import FlockConfig
 from vformation_env.dynamics import bird_velocity_at
 from vformation_env.fitness import lane_fitness, lane_work
-from vformation_env.lanes import LANES, THETA_LIMIT, cos_sin
+from vformation_env.lanes import LANES, THETA_LIMIT, chunk_motion, chunk_view_wash, cos_sin
 
 __all__ = [
     "CARTESIAN",
@@ -99,6 +106,12 @@ _TWO_PI = 2.0 * math.pi
 #: heading attacker predicts the controller may turn the flock in one response:
 #: 5, 10 and 20 degrees (``docs/games.md``, "Heading").
 TURN_ANGLES = (math.radians(5.0), math.radians(10.0), math.radians(20.0))
+#: Whether the controller's objective skips the clear-view and wash passes of planned
+#: states that cannot lower a plan's value (exact: the values are the same bit for bit;
+#: docs/ampc.md). ``False`` runs the plain kernel, for benchmarks and tests that
+#: compare the two; the environment variable ``VFORMATION_PLAN_PRUNE=0`` sets it at
+#: import. Read each time a problem is evaluated.
+PRUNE_STATES = os.environ.get("VFORMATION_PLAN_PRUNE", "1") != "0"
 
 
 def _check_encoding(encoding: str) -> bool:
@@ -126,6 +139,25 @@ def _lane_arrays(n_birds, alive):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _control_kernel(
+    X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max, d_min,
+    hw, mc, ms, prune, out,
+):  # fmt: skip  # pragma: no cover - compiled
+    """The controller's objective: the pruned kernel where it serves (``prune`` and
+    the lane fitness's cone), else the plain one; both give the same values."""
+    if prune and theta <= THETA_LIMIT:
+        _control_kernel_pruned(
+            X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max,
+            d_min, hw, mc, ms, out,
+        )  # fmt: skip
+    else:
+        _control_kernel_plain(
+            X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max,
+            d_min, hw, mc, ms, out,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _control_kernel_plain(
     X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max, d_min,
     hw, mc, ms, out,
 ):  # fmt: skip  # pragma: no cover - compiled
@@ -192,6 +224,136 @@ def _control_kernel(
                 best[k] = scored[k]
         for k in range(n):
             out[c0 + k] = math.inf if bad[k] > 0.0 else best[k]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _control_kernel_pruned(
+    X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max, d_min,
+    hw, mc, ms, out,
+):  # fmt: skip  # pragma: no cover - compiled
+    # _control_kernel_plain's values (theta <= THETA_LIMIT), bit for bit, without the
+    # clear-view and wash passes of the planned states that cannot lower a plan's value
+    # (docs/ampc.md, "Skipping states that cannot lower the minimum"). A plan's value
+    # is the min over tau of v_tau = J(s_tau) [+ hw dev^2]; J is rounded as
+    # (VM^2 + CV^2) + (UB - 1)^2, so with every term >= 0 and monotone rounding
+    # J >= VM^2 and v_tau >= VM^2 [+ hw dev^2] =: lower. VM comes from the velocities
+    # alone (chunk_motion); once lower >= the plan's lowest value so far, that state
+    # cannot change the min and its passes are skipped (lower < inf: a state with an
+    # overflowing VM is scored as before). Lanes that collide or stop a bird are +inf
+    # whatever their J, and skipped too. The states still to score after tau = 1 are
+    # few (about 1% of them at B = 15): they are gathered from all chunks into one
+    # pooled chunk and scored LANES at a time; a stale (higher) lowest value only skips
+    # less, and the min does not depend on the order in which states are scored.
+    n_part, n_vars = X.shape
+    n_birds = pos.shape[0]
+    n_fly = idx.shape[0]
+    members, lane, terms, work = _lane_arrays(n_birds, alive)
+    px, py, vx, vy = lane[0], lane[1], lane[2], lane[3]
+    scratch, lacc = work[0], work[1]
+    spd, ux, uy = scratch[0], scratch[1], scratch[2]
+    vm, stopped = lacc[0], lacc[4]
+    xt = np.empty((n_vars, LANES))
+    acc = np.empty((3, n_fly, LANES))  # decoded accelerations (x, y, squared norm)
+    bad = np.empty(LANES)  # 1.0: the plan collides or stops a bird
+    extra = np.zeros(LANES)  # hw dev^2 of this state (the heading game)
+    todo = np.empty(LANES)  # 1.0: this state's passes must run
+    bad_all = np.zeros(n_part)
+    # the pool of states still to score: positions and headings (one state per lane),
+    # VM, the plan each belongs to and its heading term
+    pool_p = np.empty((2, n_birds, LANES))
+    pool_work = lane_work(n_birds)
+    pool_scratch, pool_acc = pool_work[0], pool_work[1]
+    pool_plan = np.empty(LANES, dtype=np.int64)
+    pool_extra = np.empty(LANES)
+    n_pool = 0
+    for c0 in range(0, n_part, LANES):
+        n = min(LANES, n_part - c0)
+        for k in range(n):
+            for col in range(n_vars):
+                xt[col, k] = X[c0 + k, col]
+        for i in range(n_birds):
+            for k in range(n):
+                px[i, k] = pos[i, 0]
+                py[i, k] = pos[i, 1]
+                vx[i, k] = vel[i, 0]
+                vy[i, k] = vel[i, 1]
+        for q in range(n_fly):
+            i = idx[q]
+            s0 = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
+            for k in range(n):
+                spd[i, k] = s0
+        for k in range(n):
+            out[c0 + k] = math.inf
+            bad[k] = 0.0
+        for tau in range(horizon):
+            base = 2 * tau * n_fly
+            for q in range(n_fly):
+                xa, xb = xt[base + 2 * q], xt[base + 2 * q + 1]
+                _lane_decode(xa, xb, n, radius[q], polar, acc, q)
+                _lane_step(acc, q, n, idx[q], px, py, vx, vy, spd, False, rho, v_max)
+            if tau == 0:
+                for a in range(members.shape[0]):
+                    for b in range(a + 1, members.shape[0]):
+                        _lane_collides(pos, px, py, members[a], members[b], n, d_min, bad)
+            chunk_motion(vx, vy, n, members, scratch, lacc)  # also the speeds the step reads
+            if hw > 0.0:
+                for k in range(n):
+                    dev = _lane_deviation(vx, vy, members, k, mc, ms)
+                    extra[k] = hw * dev * dev
+            n_todo = 0
+            for k in range(n):
+                bad[k] = 1.0 if stopped[k] > 0.0 else bad[k]  # a bird at zero speed: J = inf
+                lower = vm[k] * vm[k] + extra[k] if hw > 0.0 else vm[k] * vm[k]
+                skip = (bad[k] > 0.0) | ((lower >= out[c0 + k]) & (lower < math.inf))
+                todo[k] = 0.0 if skip else 1.0
+                n_todo += 0 if skip else 1
+            if n_todo == 0:
+                continue
+            if tau == 0 or 4 * n_todo >= 3 * n:  # most lanes: score the chunk in place
+                chunk_view_wash(px, py, n, members, w, d0, lam, theta, scratch, lacc, terms)
+                for k in range(n):
+                    j_val = terms[0, k] + extra[k] if hw > 0.0 else terms[0, k]
+                    out[c0 + k] = min(out[c0 + k], j_val)
+                continue
+            for k in range(n):
+                if todo[k] == 0.0:
+                    continue
+                for a in range(members.shape[0]):
+                    i = members[a]
+                    pool_p[0, i, n_pool] = px[i, k]
+                    pool_p[1, i, n_pool] = py[i, k]
+                    pool_scratch[1, i, n_pool] = ux[i, k]
+                    pool_scratch[2, i, n_pool] = uy[i, k]
+                pool_acc[0, n_pool] = vm[k]
+                pool_acc[4, n_pool] = 0.0
+                pool_plan[n_pool] = c0 + k
+                pool_extra[n_pool] = extra[k]
+                n_pool += 1
+                if n_pool == LANES:
+                    _score_pool(pool_p, n_pool, members, w, d0, lam, theta, pool_work,
+                                terms, pool_plan, pool_extra, hw, out)  # fmt: skip
+                    n_pool = 0
+        for k in range(n):
+            bad_all[c0 + k] = bad[k]
+    if n_pool > 0:
+        _score_pool(pool_p, n_pool, members, w, d0, lam, theta, pool_work, terms, pool_plan,
+                    pool_extra, hw, out)  # fmt: skip
+    for p in range(n_part):
+        out[p] = math.inf if bad_all[p] > 0.0 else out[p]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _score_pool(
+    pool_p, m, members, w, d0, lam, theta, pool_work, terms, plan, extra, hw, out
+):  # fmt: skip  # pragma: no cover - compiled
+    """Score the ``m`` pooled states and lower their plans' values ``out[plan]``."""
+    chunk_view_wash(
+        pool_p[0], pool_p[1], m, members, w, d0, lam, theta, pool_work[0], pool_work[1],
+        terms,
+    )  # fmt: skip
+    for t in range(m):
+        j_val = terms[0, t] + extra[t] if hw > 0.0 else terms[0, t]
+        out[plan[t]] = min(out[plan[t]], j_val)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -361,7 +523,7 @@ def _lane_decode(xa, xb, n, radius, polar, disp, q):  # pragma: no cover - compi
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _plan_values(
     X, attack, pos, vel, alive, idx, radius, horizon, polar, n_displaced, w, d0, lam, theta,
-    rho, v_max, d_min, turn, hw, mc, ms, dev0, out,
+    rho, v_max, d_min, turn, hw, mc, ms, dev0, prune, out,
 ):  # fmt: skip  # pragma: no cover - compiled
     """The objective of either problem: one argument list for both kernels."""
     if attack:
@@ -372,7 +534,7 @@ def _plan_values(
     else:
         _control_kernel(
             X, pos, vel, alive, idx, radius, horizon, polar, w, d0, lam, theta, rho, v_max,
-            d_min, hw, mc, ms, out,
+            d_min, hw, mc, ms, prune, out,
         )  # fmt: skip
 
 
@@ -541,7 +703,7 @@ class _PlanProblem:
             attack, self.pos, self.vel, self.alive, self.idx, self.radius, self.horizon,
             self._polar, self._n_displaced(), c.w, c.d0, c.lam, c.theta, c.rho,
             0.0 if c.v_max is None else c.v_max, c.d_min, self._turn(), self.heading_weight,
-            mc, ms, self._deviation(),
+            mc, ms, self._deviation(), PRUNE_STATES,
         )  # fmt: skip
 
     def _n_displaced(self) -> int:

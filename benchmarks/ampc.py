@@ -31,15 +31,19 @@ whole RBG game (bird 3 removed, ``m = 40``, ``h_max = 5``) over ``--games`` seed
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
 import os
 import statistics
 import time
+from collections.abc import Iterator
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+import agents.objectives as objectives  # noqa: E402
 import vformation_env as vf  # noqa: E402
 from agents.ampc import AMPCController, MPCController  # noqa: E402
 from agents.objectives import ControlProblem  # noqa: E402
@@ -138,40 +142,157 @@ def game_seconds(preset: str, games: int) -> None:
     )
 
 
-def flock_sizes(birds: list[int], horizons: list[int], repeats: int, games: int) -> None:
-    """Seconds per control step at each horizon and the median RBG game time, per ``B``
-    (``default`` preset, bird 3 removed)."""
-    for n_birds in birds:
-        spec = RemoveBirdsGame(flock=FlockConfig(n_birds=n_birds), removed=(3,), m=40)
-        obs = observation(*_start_state(0, n_birds, 3), 0, PHASE_FREE)
-        warm = MPCController(spec, horizon=1, iters_per_var=1)
-        warm.reset(seed=0)
-        warm.act(obs)  # compile
-        cells, cpu_cells = [], []
-        for h in horizons:
-            times, cpu = [], []
-            for r in range(repeats):
-                ctrl = MPCController(spec, horizon=h)
-                ctrl.reset(seed=r)
-                start, start_cpu = time.perf_counter(), time.process_time()
-                ctrl.act(obs)
-                times.append(time.perf_counter() - start)
-                cpu.append(time.process_time() - start_cpu)
-            cells.append(f"h={h} {statistics.median(times):6.3f}")
-            cpu_cells.append(f"h={h} {statistics.median(cpu):6.3f}")
-        # CPU time as well: on a shared machine the wall time includes waiting for a core
-        print(f"  B = {n_birds:2}: s/step (wall) " + " | ".join(cells), flush=True)
-        print(f"  B = {n_birds:2}: s/step (CPU)  " + " | ".join(cpu_cells), flush=True)
-        if games > 0:
-            recs = [play_match(spec, AMPCController(spec), seed=s) for s in range(games)]
-            wall = [r.wall_time for r in recs]
+class _GameTimeout(Exception):
+    """A game ran past ``--game-timeout``."""
+
+
+class _TimedController(AMPCController):
+    """:class:`AMPCController` that stops its game (raises :class:`_GameTimeout`) at the
+    first step it is asked for after ``deadline`` (``time.perf_counter`` seconds); it
+    counts its steps and keeps the last level it observed. The check runs between
+    planning calls, so a game overruns by at most one control step."""
+
+    deadline = math.inf
+    n_steps = 0
+    last_level = math.nan
+
+    def act(self, obs):
+        if time.perf_counter() > self.deadline:
+            raise _GameTimeout
+        action, info = super().act(obs)
+        self.n_steps += 1
+        self.last_level = info["level"]
+        return action, info
+
+
+@contextlib.contextmanager
+def _kernel(prune: bool) -> Iterator[None]:
+    """Run the block with the pruned (``True``) or the plain objective kernel."""
+    saved = objectives.PRUNE_STATES
+    objectives.PRUNE_STATES = prune
+    try:
+        yield
+    finally:
+        objectives.PRUNE_STATES = saved
+
+
+def _step_row(spec, obs, horizons: list[int], repeats: int) -> tuple[list, list, list]:
+    """Wall and CPU seconds (medians over ``repeats`` seeds) of one control step per
+    horizon, and what each step returned (action bytes, prediction, evaluations)."""
+    walls, cpus, results = [], [], []
+    for h in horizons:
+        times, cpu = [], []
+        for r in range(repeats):
+            ctrl = MPCController(spec, horizon=h)
+            ctrl.reset(seed=r)
+            start, start_cpu = time.perf_counter(), time.process_time()
+            action, info = ctrl.act(obs)
+            times.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
+            results.append((np.asarray(action).tobytes(), info["predicted_J"], info["evaluations"]))
+        walls.append(statistics.median(times))
+        cpus.append(statistics.median(cpu))
+    return walls, cpus, results
+
+
+def _games(spec, games: int, timeout: float | None) -> tuple[list, int]:
+    """Play ``games`` RBG games (seeds 0..); returns the finished records and how many
+    ran past ``timeout``."""
+    recs, unfinished = [], 0
+    for seed in range(games):
+        ctrl = _TimedController(spec)
+        ctrl.deadline = time.perf_counter() + (timeout or math.inf)
+        start_cpu = time.process_time()
+        try:
+            rec = play_match(spec, ctrl, seed=seed)
+        except _GameTimeout:
+            unfinished += 1
             print(
-                f"  B = {n_birds:2}: RBG game median {statistics.median(wall):8.2f} s "
-                f"(mean {statistics.mean(wall):.2f}, max {max(wall):.2f}; won "
-                f"{sum(r.won for r in recs)}/{games}, steps "
-                f"{statistics.mean(r.steps for r in recs):.1f})",
+                f"    seed {seed}: stopped after {timeout:.0f} s, {ctrl.n_steps} steps, "
+                f"level J = {ctrl.last_level:.4g}, "
+                f"{time.process_time() - start_cpu:.0f} s CPU",
                 flush=True,
             )
+            continue
+        recs.append((rec, time.process_time() - start_cpu))
+    return recs, unfinished
+
+
+def _game_line(n_birds: int, label: str, games: list, unfinished: int, timeout) -> str:
+    """One line: the median wall time of the games (unfinished ones counted as longer
+    than any), their mean and max, CPU seconds, wins and steps."""
+    recs = [r for r, _ in games]
+    wall = [r.wall_time for r in recs] + [math.inf] * unfinished
+    median = statistics.median(wall)
+    med = f"> {timeout:.0f}" if math.isinf(median) else f"{median:.2f}"
+    cpu = [c for _, c in games] + [math.inf] * unfinished
+    cpu_med = statistics.median(cpu)
+    done = (
+        f"mean {statistics.mean(r.wall_time for r in recs):.2f}, max "
+        f"{max(r.wall_time for r in recs):.2f}; CPU median "
+        + (f"> {timeout:.0f}" if math.isinf(cpu_med) else f"{cpu_med:.2f}")
+        + f" s; won {sum(r.won for r in recs)}/{len(recs)}, steps "
+        f"{statistics.mean(r.steps for r in recs):.1f}"
+        if recs
+        else "none finished"
+    )
+    late = f"; {unfinished} unfinished after {timeout:.0f} s" if unfinished else ""
+    return f"  B = {n_birds:2}: RBG game{label} median {med} s ({done}{late})"
+
+
+def _same_game(a, b) -> bool:
+    """Two records of one game are equal but for the wall time."""
+    return (
+        a.won == b.won
+        and a.steps == b.steps
+        and a.convergence_step == b.convergence_step
+        and a.horizons == b.horizons
+        and np.array_equal(np.asarray(a.J), np.asarray(b.J))
+    )
+
+
+def flock_sizes(
+    birds: list[int],
+    horizons: list[int],
+    repeats: int,
+    games: int,
+    compare_plain: bool = False,
+    game_timeout: float | None = None,
+) -> None:
+    """Seconds per control step at each horizon and the median RBG game time, per ``B``
+    (``default`` preset, bird 3 removed); with ``compare_plain`` the plain kernel's
+    step times beside them."""
+    for b_index, n_birds in enumerate(birds):
+        spec = RemoveBirdsGame(flock=FlockConfig(n_birds=n_birds), removed=(3,), m=40)
+        obs = observation(*_start_state(0, n_birds, 3), 0, PHASE_FREE)
+        kernels = (False, True) if compare_plain else (True,)
+        results = {}
+        for prune in kernels:
+            with _kernel(prune):
+                warm = MPCController(spec, horizon=1, iters_per_var=1)
+                warm.reset(seed=0)
+                warm.act(obs)  # compile
+                walls, cpus, results[prune] = _step_row(spec, obs, horizons, repeats)
+            name = "pruned" if prune else "plain "
+            # CPU time as well: on a shared machine the wall time includes waiting for a core
+            for kind, row in (("wall", walls), ("CPU ", cpus)):
+                cells = " | ".join(f"h={h} {t:6.3f}" for h, t in zip(horizons, row, strict=True))
+                print(f"  B = {n_birds:2}: {name} s/step ({kind}) {cells}", flush=True)
+        if compare_plain:
+            same = results[False] == results[True]
+            print(f"  B = {n_birds:2}: same actions, J_hat and evaluations: {same}", flush=True)
+        if games <= 0:
+            continue
+        recs, unfinished = _games(spec, games, game_timeout)
+        print(_game_line(n_birds, "", recs, unfinished, game_timeout), flush=True)
+        if compare_plain and b_index == 0:
+            with _kernel(False):
+                plain, plain_late = _games(spec, games, game_timeout)
+            print(_game_line(n_birds, " (plain kernel)", plain, plain_late, game_timeout))
+            same = len(plain) == len(recs) and all(
+                _same_game(a, b) for (a, _), (b, _) in zip(plain, recs, strict=True)
+            )
+            print(f"  B = {n_birds:2}: the same games with both kernels: {same}", flush=True)
 
 
 def _int_list(text: str) -> list[int]:
@@ -195,6 +316,14 @@ def main(argv: list[str] | None = None) -> None:
         help="flock sizes, e.g. 7,9,11,15: control steps and RBG games per B (default preset)",
     )  # fmt: skip
     parser.add_argument("--repeats", type=int, default=None, help="seeds per step timing")
+    parser.add_argument(
+        "--compare-plain", action="store_true",
+        help="with --birds: also time the plain objective kernel (no skipped states)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--game-timeout", type=float, default=None,
+        help="with --birds: stop a game after this many seconds (reported unfinished)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     games = args.games if args.games is not None else (5 if args.quick else 15)
     if args.birds is not None:
@@ -205,7 +334,7 @@ def main(argv: list[str] | None = None) -> None:
             "Flock sizes, default preset, bird 3 removed (seconds per control step; "
             "target <= 1 s at B = 15, h = 5):"
         )
-        flock_sizes(args.birds, horizons, repeats, games)
+        flock_sizes(args.birds, horizons, repeats, games, args.compare_plain, args.game_timeout)
         return
 
     print("Planning objective, one core:")

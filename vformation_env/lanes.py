@@ -9,6 +9,11 @@ every branch becomes a select, and LLVM vectorises the inner loop. A cheap first
 over the chunk tells whether ``j`` can block ``i`` or wash it in any lane; the
 clear-view and the wash passes run only where it can, and when few lanes need them,
 on those lanes only, packed together (the same operations per lane, so the same bits).
+:func:`chunk_fitness` is :func:`chunk_motion` (speeds, headings and the
+velocity-matching term, from the velocities alone) followed by
+:func:`chunk_view_wash` (clear view, wash and ``J``), so that a caller can look at
+``VM`` first and score only the flocks it needs, gathered into one chunk
+(:mod:`agents.objectives` does, to skip planned states that cannot lower a plan's value).
 
 That needs ``exp``, ``atan`` and ``erf`` as plain arithmetic (:func:`exp_neg`,
 :func:`atan_small`, :func:`erf_small`; :func:`cos_sin` serves the planners' polar
@@ -49,6 +54,8 @@ __all__ = [
     "THETA_LIMIT",
     "atan_small",
     "chunk_fitness",
+    "chunk_motion",
+    "chunk_view_wash",
     "cos_sin",
     "erf_small",
     "exp_neg",
@@ -342,27 +349,28 @@ def chunk_fitness(
         Rows ``J, vm, cv, ub`` for lanes ``< n``. ``J = inf`` (parts NaN) for a flock
         with a bird at zero speed.
     """
+    chunk_motion(vx, vy, n, members, scratch, acc)
+    chunk_view_wash(px, py, n, members, w, d0, lam, theta, scratch, acc, out)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def chunk_motion(vx, vy, n, members, scratch, acc):  # pragma: no cover - compiled
+    """The first part of :func:`chunk_fitness`: what depends on the velocities only.
+
+    Writes the speeds and unit headings ``scratch[0..2]`` (``spd``, ``ux``, ``uy``, each
+    ``(B, LANES)``), the velocity-matching term ``VM`` into ``acc[0]`` and the number of
+    birds at zero speed into ``acc[4]``, for lanes ``< n``. ``VM**2`` is a lower bound of
+    the lane's ``J`` as :func:`chunk_view_wash` rounds it (its other two terms are
+    squares, added to it).
+    """
     n_alive = members.shape[0]
     spd = scratch[0]
     ux = scratch[1]
     uy = scratch[2]
     vm = acc[0]
-    cv = acc[1]
-    um = acc[2]
-    up = acc[3]
     stopped = acc[4]
-    erf_z = acc[5]
-    erf_w = acc[6]
-    ah = acc[7]  # this pair's ahead, lat and wash exponent in every lane
-    lt = acc[8]
-    qq = acc[9]
-    lane_of = acc[10]  # the lanes where erf has not saturated, packed
-    z_of = acc[11]
-    erf_of = acc[12]
     for k in range(n):
         vm[k] = 0.0
-        cv[k] = 0.0
-        um[k] = 0.0
         stopped[k] = 0.0
     for a in range(n_alive):
         i = members[a]
@@ -383,6 +391,38 @@ def chunk_fitness(
                 dy = vy[i, k] - vy[j, k]
                 den = spd[i, k] + spd[j, k]
                 vm[k] += (dx * dx + dy * dy) / (den * den)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def chunk_view_wash(
+    px, py, n, members, w, d0, lam, theta, scratch, acc, out
+):  # pragma: no cover - compiled
+    """The second part of :func:`chunk_fitness`: clear view, wash and ``J``.
+
+    Reads the unit headings ``scratch[1..2]``, ``VM`` ``acc[0]`` and the zero-speed
+    counts ``acc[4]`` of :func:`chunk_motion` (which the caller may have gathered from
+    other chunks: every lane's operations are its own) and writes ``out`` as
+    :func:`chunk_fitness` does; ``J = (VM**2 + CV**2) + (UB - 1)**2`` in that order.
+    """
+    n_alive = members.shape[0]
+    ux = scratch[1]
+    uy = scratch[2]
+    vm = acc[0]
+    cv = acc[1]
+    um = acc[2]
+    up = acc[3]
+    stopped = acc[4]
+    erf_z = acc[5]
+    erf_w = acc[6]
+    ah = acc[7]  # this pair's ahead, lat and wash exponent in every lane
+    lt = acc[8]
+    qq = acc[9]
+    lane_of = acc[10]  # the lanes where erf has not saturated, packed
+    z_of = acc[11]
+    erf_of = acc[12]
+    for k in range(n):
+        cv[k] = 0.0
+        um[k] = 0.0
 
     tan_theta = math.tan(theta)
     lat_up = 2.0 * w - lam
