@@ -3,7 +3,8 @@
 * :class:`RemoveBirdsAttacker` — RBG: one move at ``t = 0`` that removes ``R`` birds;
 * :class:`RandomDisplacementAttacker` — RDG: ``R`` random birds per attack step,
   magnitude ``U[0, M]``, angle ``U[0, 2 pi]``;
-* :class:`AMPCAttacker` — the AMPC game: the AMPC machinery maximising ``J``.
+* :class:`AMPCAttacker` — the AMPC game: the AMPC machinery maximising ``J`` (or, in
+  the energy game, the predicted energy and steps out of a V).
 
 Every attacker answers every phase of the observation: a removal mask ``(B,)`` of
 0/1 when ``phase == 0`` (the RBG removal move), displacements ``(B, 2)`` otherwise
@@ -34,6 +35,16 @@ docs/ampc.md and tested):
   ``Delta = max(l, phi) / (W - t)`` with ``W`` the attack window; horizons
   ``h = 1..h_max`` are tried until the plan's predicted value ``J_hat = min_tau J``
   exceeds ``l + Delta`` (or ``h = h_max``), and its first displacement is applied.
+* **The energy game.** There (``spec.outcome_rule == "budget"``) the attacker plans
+  with the energy objective of :mod:`agents.objectives` by default: a plan's value is
+  its predicted cost ``sum over tau of (UB(s_tau) - 1 + c [J(s_tau) >= phi])`` with
+  ``c = E_max / K`` (``spec.max_energy / spec.max_out_of_v``): one planned state out
+  of a V uses as large a share of the count budget ``K`` as ``c`` of energy uses of
+  ``E_max``. Its level rule is the one above on the cost per step: the level is the
+  observed state's cost ``l = UB(s_t) - 1 + c [J(s_t) >= phi]``, and horizons are
+  tried until the plan's mean cost per planned step (its value over ``h``, so that
+  horizons compare) exceeds ``l + Delta``, ``Delta = max(l, phi) / (W - t)``.
+  ``objective="j"`` keeps the ``J``-maximising attack there.
 """
 
 from __future__ import annotations
@@ -45,6 +56,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.objectives import ATTACK_OBJECTIVES
 from agents.planning import AttackPlanner, SearchPreset, get_preset
 from vformation_env.config import check_int, check_real
 from vformation_env.fitness import fitness_unchecked
@@ -323,6 +335,11 @@ class AMPCAttacker(ScriptedPlayer):
         Plan the heading attack (maximise the controller's incentive to turn) instead
         of maximising ``J``; the game's choice (``spec.outcome_rule == "heading"``)
         when omitted.
+    objective : {"j", "energy"}, optional
+        ``"energy"``: maximise the energy game's predicted cost (the energy game's
+        default, ``spec.outcome_rule == "budget"``; it needs that game's budgets);
+        ``"j"``: maximise the lowest planned ``J`` (every other game's, and the only
+        one with ``turn``).
     **search
         Overrides of :class:`~agents.planning.SearchPreset` fields.
 
@@ -331,7 +348,9 @@ class AMPCAttacker(ScriptedPlayer):
     ``act`` returns displacements ``(B, 2)`` with at most ``R`` non-zero rows, each of
     norm ``<= M``; ``info`` has ``horizon``, ``predicted_J`` (the plan's
     ``min_tau J``), ``pso_iterations``, ``evaluations``, ``horizons_tried``,
-    ``level``, ``delta`` and ``birds`` (0-based indices displaced). In an RBG removal
+    ``level``, ``delta`` and ``birds`` (0-based indices displaced); with the energy
+    objective ``predicted_J`` is NaN and ``predicted_cost`` is the plan's mean cost
+    per planned step (``level`` is then a cost). In an RBG removal
     move it removes the worst birds (:func:`worst_removal`).
     """
 
@@ -348,6 +367,7 @@ class AMPCAttacker(ScriptedPlayer):
         R: int | None = None,
         M: float | None = None,
         turn: bool | None = None,
+        objective: str | None = None,
         **search: Any,
     ) -> None:
         super().__init__()
@@ -370,9 +390,26 @@ class AMPCAttacker(ScriptedPlayer):
         self.preset = base
         #: the heading attack (the heading game): the controller's incentive to turn
         self.turn = spec.outcome_rule == "heading" if turn is None else turn
-        self.planner = AttackPlanner(
-            spec.flock, self.preset, max(self.R, 1), self.M, self.turn, spec.heading_penalty
+        budget = spec.outcome_rule == "budget"
+        if objective is None:
+            objective = "energy" if budget and not self.turn else "j"
+        if objective not in ATTACK_OBJECTIVES:
+            raise ValueError(f"objective must be one of {ATTACK_OBJECTIVES}, got {objective!r}")
+        if objective == "energy" and not budget:
+            raise ValueError(
+                f"objective='energy' needs the energy game (its budgets), got {spec.name!r}"
+            )
+        if objective == "energy" and self.turn:
+            raise ValueError("objective='energy' cannot be combined with turn=True")
+        self.objective = objective
+        #: c: the cost of a planned state out of a V, in UB - 1 units (E_max / K)
+        self.out_weight = (
+            spec.max_energy / max(spec.max_out_of_v, 1) if objective == "energy" else 0.0
         )
+        self.planner = AttackPlanner(
+            spec.flock, self.preset, max(self.R, 1), self.M, self.turn, spec.heading_penalty,
+            self.objective, self.out_weight,
+        )  # fmt: skip
         self._previous: NDArray[np.float64] | None = None
         self._last_t: int | None = None
 
@@ -401,12 +438,15 @@ class AMPCAttacker(ScriptedPlayer):
             # the mission heading: the flock's when the attacker first sees it (t = 0)
             self.planner.mission = tuple(vel[alive].sum(axis=0).tolist())
         self._last_t = t
-        level = float(
-            fitness_unchecked(
-                np.ascontiguousarray(pos[None]), np.ascontiguousarray(vel[None]),
-                np.ascontiguousarray(alive[None]), self.spec.flock,
-            )[0, 0]
-        )  # fmt: skip
+        terms = fitness_unchecked(
+            np.ascontiguousarray(pos[None]), np.ascontiguousarray(vel[None]),
+            np.ascontiguousarray(alive[None]), self.spec.flock,
+        )[0]  # fmt: skip
+        energy = self.objective == "energy"
+        level = float(terms[0])
+        if energy:  # the observed state's cost, on the plan value's scale
+            out_of_v = self.out_weight if terms[0] >= self.spec.flock.phi else 0.0
+            level = float(terms[3] - 1.0) + out_of_v
         delta = self.threshold(t, level)
         info: dict[str, Any] = {
             "pso_iterations": 0,
@@ -421,16 +461,24 @@ class AMPCAttacker(ScriptedPlayer):
             info["pso_iterations"] += plan.iterations
             info["evaluations"] += plan.evaluations
             info["horizons_tried"].append(h)
-            if (plan.value < 0.0) if self.turn else (-plan.value - level > delta):
+            if self.turn:
+                reached = plan.value < 0.0
+            elif energy:
+                reached = -plan.value / h - level > delta
+            else:
+                reached = -plan.value - level > delta
+            if reached:
                 break
         assert plan is not None
         self._previous = plan.vectors
         disp = plan.vectors[0].copy()
         if self.turn:
             info["predicted_gain"] = -plan.value
+        if energy:
+            info["predicted_cost"] = -plan.value / plan.horizon
         info.update(
             horizon=plan.horizon,
-            predicted_J=math.nan if self.turn else -plan.value,
+            predicted_J=math.nan if (self.turn or energy) else -plan.value,
             encoding=plan.encoding,
             birds=np.flatnonzero(np.any(disp != 0.0, axis=1)).tolist(),
         )
@@ -439,5 +487,8 @@ class AMPCAttacker(ScriptedPlayer):
     def __repr__(self) -> str:
         return (
             f"AMPCAttacker(preset={self.preset.name!r}, h_max={self.h_max}, R={self.R}, "
-            f"M={self.M}, m={self.m}" + (", turn=True" if self.turn else "") + ")"
+            f"M={self.M}, m={self.m}"
+            + (", turn=True" if self.turn else "")
+            + (", objective='energy'" if self.objective == "energy" else "")
+            + ")"
         )

@@ -44,6 +44,13 @@ alpha of (C(0) - C(alpha))``: a positive gain means the controller's own objecti
 prefers turning away. With ``w = 0`` and ``turn=False`` (every paper game) no heading
 arithmetic runs.
 
+Energy (the energy game, ``docs/games.md``). With ``objective="energy"`` the attacker
+scores a plan by the game's own costs along it: ``-sum over tau of (UB(s_tau) - 1 +
+c [J(s_tau) >= phi])``, the energy its planned states would add and ``c`` per planned
+state out of a V (``c`` = ``out_weight``; the energy attacker takes ``E_max / K``, so
+that both budgets' shares count alike). Other games never set it, and their kernel
+runs no energy arithmetic.
+
 The whole swarm is evaluated in one compiled call, a chunk of
 :data:`~vformation_env.lanes.LANES` plans at a time with one plan per SIMD lane: the
 decoding, the dynamics (the operations of
@@ -85,6 +92,7 @@ from vformation_env.fitness import lane_fitness, lane_work
 from vformation_env.lanes import LANES, THETA_LIMIT, chunk_motion, chunk_view_wash, cos_sin
 
 __all__ = [
+    "ATTACK_OBJECTIVES",
     "CARTESIAN",
     "ENCODINGS",
     "POLAR",
@@ -106,6 +114,9 @@ _TWO_PI = 2.0 * math.pi
 #: heading attacker predicts the controller may turn the flock in one response:
 #: 5, 10 and 20 degrees (``docs/games.md``, "Heading").
 TURN_ANGLES = (math.radians(5.0), math.radians(10.0), math.radians(20.0))
+#: The attacker's plan values (:class:`AttackProblem` ``objective``): ``"j"``, the
+#: lowest planned ``J``; ``"energy"``, the energy game's predicted cost.
+ATTACK_OBJECTIVES = ("j", "energy")
 #: Whether the controller's objective skips the clear-view and wash passes of planned
 #: states that cannot lower a plan's value (exact: the values are the same bit for bit;
 #: docs/ampc.md). ``False`` runs the plain kernel, for benchmarks and tests that
@@ -403,9 +414,12 @@ def _lane_collides(pos, px, py, i, j, n, d_min, bad):  # pragma: no cover - comp
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _attack_kernel(
     X, pos, vel, alive, idx, bound, horizon, polar, n_displaced, w, d0, lam, theta, turn, hw,
-    dev0, out,
+    dev0, energy, phi, out_weight, out,
 ):  # fmt: skip  # pragma: no cover - compiled
-    # As _control_kernel: a chunk of plans at a time, one per lane.
+    # As _control_kernel: a chunk of plans at a time, one per lane. With energy (and not
+    # turn) a plan scores minus the predicted sum over tau of (UB - 1) + out_weight
+    # [J >= phi]; otherwise -min over tau of J (the paper's games: energy is False and
+    # no energy arithmetic runs).
     n_part, n_vars = X.shape
     n_birds = pos.shape[0]
     n_fly = idx.shape[0]
@@ -477,11 +491,16 @@ def _attack_kernel(
                     for k in range(n):
                         gain = j_here[k] - terms[0, k] - dpen[a]
                         worst[k] = min(worst[k], -gain)
+            elif energy:
+                # worst[k] holds minus the predicted cost so far (0 before the first step)
+                for k in range(n):
+                    cost = (terms[3, k] - 1.0) + (out_weight if terms[0, k] >= phi else 0.0)
+                    worst[k] = (0.0 if tau == 0 else worst[k]) - cost
             else:
                 for k in range(n):
                     worst[k] = min(worst[k], terms[0, k])
         for k in range(n):
-            out[c0 + k] = worst[k] if turn else -worst[k]
+            out[c0 + k] = worst[k] if (turn or energy) else -worst[k]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -523,13 +542,13 @@ def _lane_decode(xa, xb, n, radius, polar, disp, q):  # pragma: no cover - compi
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _plan_values(
     X, attack, pos, vel, alive, idx, radius, horizon, polar, n_displaced, w, d0, lam, theta,
-    rho, v_max, d_min, turn, hw, mc, ms, dev0, prune, out,
+    rho, v_max, d_min, turn, hw, mc, ms, dev0, prune, energy, phi, out_weight, out,
 ):  # fmt: skip  # pragma: no cover - compiled
     """The objective of either problem: one argument list for both kernels."""
     if attack:
         _attack_kernel(
             X, pos, vel, alive, idx, radius[0], horizon, polar, n_displaced, w, d0, lam,
-            theta, turn, hw, dev0, out,
+            theta, turn, hw, dev0, energy, phi, out_weight, out,
         )  # fmt: skip
     else:
         _control_kernel(
@@ -703,8 +722,12 @@ class _PlanProblem:
             attack, self.pos, self.vel, self.alive, self.idx, self.radius, self.horizon,
             self._polar, self._n_displaced(), c.w, c.d0, c.lam, c.theta, c.rho,
             0.0 if c.v_max is None else c.v_max, c.d_min, self._turn(), self.heading_weight,
-            mc, ms, self._deviation(), PRUNE_STATES,
+            mc, ms, self._deviation(), PRUNE_STATES, *self._energy(),
         )  # fmt: skip
+
+    def _energy(self) -> tuple[bool, float, float]:
+        """``(energy, phi, out_weight)`` of the energy objective; off for the controller."""
+        return False, 0.0, 0.0
 
     def _n_displaced(self) -> int:
         """Birds displaced per step: 0 for the controller's problem."""
@@ -842,10 +865,17 @@ class AttackProblem(_PlanProblem):
     turn : bool, default False
         Score the controller's incentive to turn away from the mission (the heading
         attack) instead of ``J``.
+    objective : {"j", "energy"}, default "j"
+        ``"energy"``: score the energy game's cost (:data:`ATTACK_OBJECTIVES`; not
+        with ``turn``).
+    out_weight : float, default 0.0
+        ``c >= 0`` of the energy objective: what one planned state out of a V
+        (``J >= config.phi``) adds to its cost, in units of ``UB - 1``.
 
     Calling it with ``X`` of shape ``(p, 2 * B_alive * h)`` returns the ``(p,)`` values
-    ``-min over tau of J(s_tau)``, or with ``turn`` minus the largest turn gain (see
-    the module docstring).
+    ``-min over tau of J(s_tau)``, with ``turn`` minus the largest turn gain, or with
+    ``objective="energy"`` ``-sum over tau of (UB(s_tau) - 1 + c [J(s_tau) >= phi])``
+    (see the module docstring).
     """
 
     pos: NDArray[np.float64]
@@ -859,6 +889,8 @@ class AttackProblem(_PlanProblem):
     heading_weight: float = 0.0
     mission: tuple[float, float] = (1.0, 0.0)
     turn: bool = False
+    objective: str = "j"
+    out_weight: float = 0.0
     idx: NDArray[np.int64] = field(init=False, repr=False)
     radius: NDArray[np.float64] = field(init=False, repr=False)
     _polar: bool = field(init=False, repr=False)
@@ -869,6 +901,16 @@ class AttackProblem(_PlanProblem):
         if not isinstance(self.turn, bool | np.bool_):
             raise ValueError(f"turn must be a bool, got {self.turn!r}")
         object.__setattr__(self, "turn", bool(self.turn))
+        if self.objective not in ATTACK_OBJECTIVES:
+            raise ValueError(
+                f"objective must be one of {ATTACK_OBJECTIVES}, got {self.objective!r}"
+            )
+        if self.turn and self.objective != "j":
+            raise ValueError("objective must be 'j' with turn=True (the heading attack)")
+        c = float(self.out_weight)
+        if not (math.isfinite(c) and c >= 0.0):
+            raise ValueError(f"out_weight must be a finite float >= 0, got {self.out_weight!r}")
+        object.__setattr__(self, "out_weight", c)
         if not (isinstance(self.n_displaced, int | np.integer) and self.n_displaced >= 1):
             raise ValueError(f"n_displaced must be an integer >= 1, got {self.n_displaced!r}")
         m = float(self.max_displacement)
@@ -884,6 +926,9 @@ class AttackProblem(_PlanProblem):
 
     def _turn(self) -> bool:
         return self.turn
+
+    def _energy(self) -> tuple[bool, float, float]:
+        return self.objective == "energy", self.config.phi, self.out_weight
 
     def displacements(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Planned displacements of one plan after the budget projection, ``(h, B, 2)``.

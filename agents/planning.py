@@ -376,8 +376,8 @@ class ControlPlanner(_Planner):
 
 class AttackPlanner(_Planner):
     """Plans displacements (``a = 0``, ``R`` birds, magnitude ``<= M``) maximising
-    ``min_tau J``, or with ``turn`` the controller's incentive to turn
-    (:class:`AttackProblem`).
+    ``min_tau J``, with ``turn`` the controller's incentive to turn, or with
+    ``objective="energy"`` the energy game's predicted cost (:class:`AttackProblem`).
 
     Parameters
     ----------
@@ -392,6 +392,11 @@ class AttackPlanner(_Planner):
         from :attr:`mission` (:class:`AttackProblem` ``turn``) instead of ``min_tau J``.
     heading_weight : float, default 0.0
         The controller's heading weight the heading attack assumes.
+    objective : {"j", "energy"}, default "j"
+        ``"energy"``: maximise the energy game's predicted cost (:class:`AttackProblem`
+        ``objective``; not with ``turn``).
+    out_weight : float, default 0.0
+        The energy objective's cost of a planned state out of a V, in ``UB - 1`` units.
     """
 
     def __init__(
@@ -402,17 +407,26 @@ class AttackPlanner(_Planner):
         max_displacement: float,
         turn: bool = False,
         heading_weight: float = 0.0,
+        objective: str = "j",
+        out_weight: float = 0.0,
     ) -> None:
         super().__init__(config, preset, heading_weight)
         self.n_displaced = n_displaced
         self.max_displacement = max_displacement
         self.turn = bool(turn)
+        self.objective = objective
+        self.out_weight = out_weight
 
     def _problem(self, pos, vel, alive, horizon, encoding):
         if self.turn:
             return AttackProblem(
                 pos, vel, alive, horizon, encoding, self.n_displaced, self.max_displacement,
                 self.config, self.heading_weight, self.mission, True,
+            )  # fmt: skip
+        if self.objective != "j":
+            return AttackProblem(
+                pos, vel, alive, horizon, encoding, self.n_displaced, self.max_displacement,
+                self.config, objective=self.objective, out_weight=self.out_weight,
             )  # fmt: skip
         return AttackProblem(
             pos, vel, alive, horizon, encoding, self.n_displaced, self.max_displacement,

@@ -1,8 +1,10 @@
-"""Tests of the attackers: bird removal, random displacement and the AMPC attacker."""
+"""Tests of the attackers: bird removal, random displacement and the AMPC attacker (its
+J objective and the energy game's)."""
 
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -16,9 +18,17 @@ from agents.attackers import (
     removal_candidates,
     worst_removal,
 )
+from agents.objectives import AttackProblem
 from agents.simple import ZeroController
 from vformation.registry import make_attacker
-from vformation_env.games import AMPCAttackGame, RandomDisplacementGame, RemoveBirdsGame
+from vformation_env.config import FlockConfig
+from vformation_env.fitness import fitness_unchecked
+from vformation_env.games import (
+    AMPCAttackGame,
+    EnergyGame,
+    RandomDisplacementGame,
+    RemoveBirdsGame,
+)
 from vformation_env.match import play_match
 from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE, observation
 
@@ -218,3 +228,104 @@ def test_ampc_attacker_same_seed_same_game_and_registry():
 def test_ampc_attacker_rejects_bad_options(kwargs, field):
     with pytest.raises(ValueError, match=field):
         AMPCAttacker(AMPCAttackGame(), **kwargs)
+
+
+# --------------------------------------------------------------------------- energy
+
+
+def _energy_cost(problem: AttackProblem, x: np.ndarray) -> float:
+    """NumPy rollout (a = 0) of the energy objective's cost of one plan."""
+    disp = problem.displacements(x)
+    pos = problem.pos + np.cumsum(problem.vel[None] + disp, axis=0)
+    vel = np.broadcast_to(problem.vel, pos.shape)
+    alive = np.broadcast_to(problem.alive, pos.shape[:2])
+    terms = fitness_unchecked(
+        np.ascontiguousarray(pos), np.ascontiguousarray(vel), np.ascontiguousarray(alive),
+        problem.config,
+    )  # fmt: skip
+    out = terms[:, 0] >= problem.config.phi
+    return float(np.sum(terms[:, 3] - 1.0) + problem.out_weight * np.count_nonzero(out))
+
+
+@pytest.mark.parametrize("encoding", ["polar", "cartesian"])
+@pytest.mark.parametrize("horizon", [1, 4])
+def test_energy_objective_is_the_predicted_cost(encoding, horizon):
+    rng = np.random.default_rng(horizon)
+    pos, vel = vf.sample_ideal_v(7, rng)
+    pos = pos + rng.normal(0.0, 0.2, pos.shape)
+    alive = np.ones(7, dtype=bool)
+    alive[5] = False
+    cfg = FlockConfig()
+    problem = AttackProblem(
+        pos, vel, alive, horizon, encoding, 2, 0.6, cfg, objective="energy", out_weight=0.5
+    )
+    lb, ub = problem.bounds()
+    X = lb + (ub - lb) * rng.random((70, lb.size))
+    X[0] = 0.0 if encoding == "cartesian" else lb  # the do-nothing plan
+    values = problem(X)
+    expected = np.array([-_energy_cost(problem, x) for x in X])
+    np.testing.assert_allclose(values, expected, rtol=1e-12, atol=1e-12)
+    assert np.all(values < 0.0) and np.ptp(values) > 0.1  # a real spread of costs
+    # the out-of-V term: the weight moves every plan by 0.5 per planned state out of a V
+    plain = AttackProblem(pos, vel, alive, horizon, encoding, 2, 0.6, cfg, objective="energy")
+    n_out = (plain(X) - values) / 0.5
+    np.testing.assert_allclose(n_out, np.round(n_out), atol=1e-9)
+    n_out = np.round(n_out)
+    assert np.all((n_out >= 0) & (n_out <= horizon)) and n_out.max() >= 1
+    # the J objective of the same plans is unchanged by the new fields' defaults
+    j_only = AttackProblem(pos, vel, alive, horizon, encoding, 2, 0.6, cfg)
+    assert j_only.objective == "j" and not np.array_equal(j_only(X), values)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"objective": "ub"}, "objective"),
+        ({"objective": "energy", "turn": True}, "objective"),
+        ({"objective": "energy", "out_weight": -1.0}, "out_weight"),
+        ({"objective": "energy", "out_weight": math.nan}, "out_weight"),
+    ],
+)
+def test_attack_problem_rejects_bad_objectives(kwargs, field):
+    pos, vel = vf.ideal_v(7)
+    with pytest.raises(ValueError, match=field):
+        AttackProblem(pos, vel, np.ones(7, bool), 2, "polar", 1, 0.5, FlockConfig(), **kwargs)
+
+
+def test_ampc_attacker_plans_the_energy_objective_in_the_energy_game():
+    spec = EnergyGame(M=0.5, R=1)
+    attacker = AMPCAttacker(spec, h_max=2, beta=1.0, iters_per_var=2)
+    assert attacker.objective == "energy" and attacker.planner.objective == "energy"
+    assert attacker.out_weight == pytest.approx(spec.max_energy / spec.max_out_of_v)
+    assert "objective='energy'" in repr(attacker)
+    j_attacker = make_attacker("ampc", spec, objective="j", **CHEAP)
+    assert j_attacker.objective == "j" and j_attacker.out_weight == 0.0
+    # the other games keep the J objective, and cannot ask for the energy one
+    assert AMPCAttacker(AMPCAttackGame(), **CHEAP).objective == "j"
+    for kwargs in ({"objective": "energy"}, {"objective": "J"}):
+        with pytest.raises(ValueError, match="objective"):
+            AMPCAttacker(AMPCAttackGame(), **kwargs)
+    with pytest.raises(ValueError, match="objective"):
+        AMPCAttacker(spec, objective="energy", turn=True)
+    attacker.reset(seed=3)
+    pos, vel = vf.ideal_v(7)
+    alive = np.ones(7, dtype=bool)
+    disp, info = attacker.act(obs(pos, vel, alive, 0))
+    # from an ideal V the level (the state's cost) is 0 and Delta = phi / 20
+    assert info["level"] == pytest.approx(0.0, abs=1e-9) and math.isnan(info["predicted_J"])
+    assert info["delta"] == pytest.approx(spec.flock.phi / 20)
+    assert info["horizons_tried"] == [1] and info["predicted_cost"] > info["delta"]
+    assert np.count_nonzero(np.linalg.norm(disp, axis=1)) == 1
+    # away from the V the level is the observed cost, UB - 1 plus c when out of a V
+    pos = pos + vel + disp
+    terms = fitness_unchecked(pos[None], vel[None], alive[None], spec.flock)[0]
+    _, info = attacker.act(obs(pos, vel, alive, 1))
+    level = terms[3] - 1.0 + (attacker.out_weight if terms[0] >= spec.flock.phi else 0.0)
+    assert info["level"] == pytest.approx(level, rel=1e-12) and level > 0.0
+    # a horizon below h_max is accepted only once the mean cost per step beats l + Delta
+    assert info["horizons_tried"] in ([1], [1, 2])
+    if info["horizons_tried"] == [1]:
+        assert info["predicted_cost"] - info["level"] > info["delta"]
+    attacker.threshold = lambda t, level: np.inf  # type: ignore[method-assign]
+    _, info = attacker.act(obs(pos, vel, alive, 2))
+    assert info["horizons_tried"] == [1, 2] and info["horizon"] == 2

@@ -1,6 +1,7 @@
 """The controller's pruned objective (``agents.objectives.PRUNE_STATES``): it skips the
 clear-view and wash passes of planned states whose lower bound ``VM**2`` cannot lower a
-plan's value, and must give the plain kernel's values and plans bit for bit."""
+plan's value, and must give the plain kernel's values and plans bit for bit; the
+attacker's objectives, where the bound cannot skip a state, do not depend on the flag."""
 
 from __future__ import annotations
 
@@ -11,12 +12,14 @@ import pytest
 
 import agents.objectives as objectives
 import vformation_env as vf
-from agents.objectives import ControlProblem
-from agents.planning import ControlPlanner, get_preset
+from agents.objectives import AttackProblem, ControlProblem
+from agents.planning import AttackPlanner, ControlPlanner, get_preset
 from vformation_env.config import FlockConfig
 
 
-def _values(problem: ControlProblem, X: np.ndarray, prune: bool, monkeypatch) -> np.ndarray:
+def _values(
+    problem: ControlProblem | AttackProblem, X: np.ndarray, prune: bool, monkeypatch
+) -> np.ndarray:
     monkeypatch.setattr(objectives, "PRUNE_STATES", prune)
     return problem(X)
 
@@ -93,4 +96,54 @@ def test_planner_finds_the_same_plan_with_and_without_pruning(n_birds, monkeypat
     assert math.isfinite(plain.value) and plain.evaluations > 1000
     assert pruned.value == plain.value and pruned.evaluations == plain.evaluations
     assert pruned.iterations == plain.iterations and pruned.encoding == plain.encoding
+    assert _same_bits(pruned.vectors, plain.vectors)
+
+
+# --------------------------------------------------------------------------- attacker
+# The attacker's model keeps the velocities (a = 0), so VM is the same at every planned
+# state and VM**2 <= J(s_tau) for every tau: the bound is never above the running min
+# and skips nothing (docs/ampc.md). No attacker state is skipped; these cases hold its
+# values and plans to the flag all the same.
+
+
+def _attack_problem(pos, vel, alive, horizon, encoding, cfg, **kwargs) -> AttackProblem:
+    return AttackProblem(pos, vel, alive, horizon, encoding, 1, 0.5, cfg, **kwargs)
+
+
+@pytest.mark.parametrize("encoding", ["polar", "cartesian"])
+@pytest.mark.parametrize("horizon", [1, 3, 5])
+def test_attacker_values_do_not_depend_on_the_flag(encoding, horizon, monkeypatch):
+    cfg = FlockConfig(n_birds=7)
+    rng = np.random.default_rng(horizon)
+    for pos, vel, alive in _states(7):
+        for kwargs in ({}, {"objective": "energy", "out_weight": 0.5}):
+            problem = _attack_problem(pos, vel, alive, horizon, encoding, cfg, **kwargs)
+            X = _mixed_plans(problem, 300, rng)
+            plain = _values(problem, X, False, monkeypatch)
+            pruned = _values(problem, X, True, monkeypatch)
+            assert np.isfinite(plain).all() and np.ptp(plain) > 0.0
+            assert _same_bits(pruned, plain)
+        # the bound: VM**2 of the (constant) velocities is at most every plan's min J
+        vm = vf.fitness(pos, vel, alive).vm
+        assert np.all(-plain_j(pos, vel, alive, horizon, encoding, cfg, X) >= vm * vm)
+
+
+def plain_j(pos, vel, alive, horizon, encoding, cfg, X) -> np.ndarray:
+    """The J objective's values of ``X`` (``-min over tau of J``)."""
+    return _attack_problem(pos, vel, alive, horizon, encoding, cfg)(X)
+
+
+@pytest.mark.parametrize("objective", ["j", "energy"])
+def test_attack_planner_finds_the_same_plan_with_either_flag(objective, monkeypatch):
+    cfg = FlockConfig(n_birds=7)
+    preset = get_preset("default", beta=1.0, iters_per_var=2)
+    pos, vel, alive = _states(7)[1]
+    plans = []
+    for prune in (False, True):
+        monkeypatch.setattr(objectives, "PRUNE_STATES", prune)
+        planner = AttackPlanner(cfg, preset, 1, 0.5, objective=objective, out_weight=0.5)
+        plans.append(planner.plan(pos, vel, alive, 3, np.random.default_rng(5)))
+    plain, pruned = plans
+    assert math.isfinite(plain.value) and plain.evaluations > 100
+    assert pruned.value == plain.value and pruned.evaluations == plain.evaluations
     assert _same_bits(pruned.vectors, plain.vectors)

@@ -23,6 +23,7 @@ from vformation.experiments import (
     reproduce,
     verdict,
 )
+from vformation.registry import make_player
 from vformation.smc import (
     RunOptions,
     RunRecord,
@@ -100,6 +101,19 @@ def test_different_experiments_have_different_keys():
     ]
     keys = {base.key} | {e.key for e in others}
     assert len(keys) == len(others) + 1
+
+
+def test_energy_attack_objective_is_in_the_key():
+    # the energy game's planner plans the energy objective unless told otherwise; the
+    # J-maximising attack of earlier versions is another experiment in the store
+    energy = Experiment("energy", {}, attacker="ampc")
+    assert energy.to_config()["attacker"]["options"]["objective"] == "energy"
+    j_attack = Experiment("energy", {}, attacker="ampc", attacker_options={"objective": "j"})
+    assert j_attack.key != energy.key
+    heading = Experiment("heading", {}, attacker="ampc")
+    assert "objective" not in heading.to_config()["attacker"]["options"]
+    attacker = make_player("attacker", "ampc", energy.spec, **dict(energy.attacker_options))
+    assert attacker.objective == "energy"
 
 
 def test_experiment_is_frozen():

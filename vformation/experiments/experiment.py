@@ -27,7 +27,8 @@ Two experiments that play the same games have the same config whatever aliases o
 default values they were written with (``game="rbg", params={"removed": (4,)}`` and
 ``game="remove_birds", params={"removed": [4], "m": 40}`` are one key). Player options
 are stored as given (sorted keys), after :data:`PLAYER_DEFAULTS` filled in the
-project's defaults (``preset="default"``, ``h_max=5`` for the AMPC players); other
+project's defaults (``preset="default"``, ``h_max=5`` for the AMPC players, and
+``objective="energy"`` for the energy game's AMPC attacker); other
 defaults of the players live in :mod:`agents`, so leaving such an option out and giving
 its default value are two keys. A preset is stored by name: if a later version changes
 what a preset searches, start a new store for it. The ``label`` is not
@@ -391,7 +392,12 @@ class Experiment:
             # the collision game's "ampc" is its own planner (agents.collision_attack),
             # which takes none of the AMPC attacker's options
             own = role == "attacker" and spec.outcome_rule == "collision"
-            filled = {**({} if own else PLAYER_DEFAULTS.get((role, name), {})), **given}
+            defaults = {} if own else dict(PLAYER_DEFAULTS.get((role, name), {}))
+            if role == "attacker" and name == "ampc" and spec.outcome_rule == "budget":
+                # the energy game's planner plans its own objective (docs/games.md): kept
+                # in the key, so that games of the J-maximising attack stay apart
+                defaults["objective"] = "energy"
+            filled = {**defaults, **given}
             set_(self, f"{role}_options", _freeze(f"{role}_options", filled))
         if not isinstance(self.label, str):
             raise ValueError(f"label must be a str, got {type(self.label).__name__}")
