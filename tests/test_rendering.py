@@ -16,6 +16,7 @@ from PIL import Image  # noqa: E402
 
 import vformation_env as vf  # noqa: E402
 from vformation_env.animation import EpisodeRecorder, record_episode, save_animation  # noqa: E402
+from vformation_env.fitness import fitness  # noqa: E402
 from vformation_env.games import Game, make_game_spec, random_displacement  # noqa: E402
 from vformation_env.rendering import (  # noqa: E402
     DEFAULT_SIZE,
@@ -24,6 +25,7 @@ from vformation_env.rendering import (  # noqa: E402
     Camera,
     FlockRenderer,
     FlockStyle,
+    GameHud,
     HeadlessDisplayError,
     View,
     flock_heading,
@@ -364,6 +366,102 @@ def test_record_episode_and_recorder(tmp_path):
         assert im.n_frames == 4
     with pytest.raises(ValueError, match="states"):
         record_episode([(pos,)], tmp_path / "bad.gif", size=SMALL)
+
+
+# ----------------------------------------------------------------------- game figures
+def _rotate(vel, degrees):
+    a = math.radians(degrees)
+    rot = np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
+    return vel @ rot  # rows rotated by +degrees
+
+
+def test_energy_figure_counts_steps_out_of_v_and_energy_so_far():
+    spec = make_game_spec("energy", M=0.8, attack_steps=4, recovery_steps=2, max_out_of_v=3)
+    game = Game(spec)
+    rng = np.random.default_rng(3)
+    states = [game.reset(rng)]
+    while not game.done:
+        disp = random_displacement(game.state.alive, spec.R, spec.M, rng)
+        states.append(game.step(None, disp).state)
+    hud = GameHud(spec)
+    out, energy = 0, 0.0
+    for t, s in enumerate(states):
+        info = hud.update(s.pos, s.vel, s.alive, {"t": t})
+        terms = fitness(s.pos, s.vel, s.alive, spec.flock)
+        out += int(terms.J >= spec.flock.phi)
+        energy += float(terms.ub) - 1.0
+        assert info["J"] == float(terms.J) and info["ub"] == float(terms.ub)
+        assert info["out_of_v"] == out and info["energy"] == pytest.approx(energy, abs=1e-12)
+    assert out > 3 and (info["max_out_of_v"], info["max_energy"]) == (3, 15.0)
+    lines, _, broken = FlockRenderer()._hud_text(s.pos, s.vel, s.alive, info, spec.flock)
+    assert f"out of V {out}/3" in lines[0] and f"E {energy:.3g}/15" in lines[-1] and broken
+    hud.reset()
+    assert hud.update(states[0].pos, states[0].vel, info={"t": 0})["out_of_v"] == 0
+
+
+def test_heading_figure_is_dheading_from_the_first_state():
+    spec = make_game_spec("heading", theta_max=15.0)
+    pos, vel = vf.ideal_v(7, heading=0.4)
+    hud = GameHud(spec)
+    assert hud.update(pos, vel, info={"t": 0})["dheading"] == pytest.approx(0.0, abs=1e-9)
+    info = hud.update(pos, _rotate(vel, 10.0), info={"t": 1})
+    assert info["dheading"] == pytest.approx(10.0) and info["theta_max"] == 15.0
+    r = FlockRenderer()
+    lines, _, broken = r._hud_text(pos, vel, np.ones(7, bool), info, spec.flock)
+    assert "dheading +10.0/15 deg" in lines[-1] and not broken
+    info = hud.update(pos, _rotate(vel, -20.0), info={"t": 2})
+    assert info["dheading"] == pytest.approx(-20.0)
+    assert r._hud_text(pos, vel, np.ones(7, bool), info, spec.flock)[2]  # |dheading| > 15
+    # the bar shows it: the frame differs from one without the figure only there
+    plain, shown = r.draw(pos, vel, info={"t": 2}), r.draw(pos, vel, info=info)
+    bar = r._bar_height
+    assert not np.array_equal(plain[:bar], shown[:bar])
+    np.testing.assert_array_equal(plain[bar + 2 :], shown[bar + 2 :])
+
+
+def test_collision_figure_closest_pair_and_the_adversary_drawn_apart():
+    spec = make_game_spec("collision", channel="bird", adversary=3)
+    pos, vel = vf.ideal_v(7)
+    pos[5] = pos[6] + (0.1, 0.05)  # birds 6 and 7 closer than d_danger = 0.25
+    info = GameHud(spec).update(pos, vel, info={"t": 0})
+    pairs = np.hypot(*(pos[:, None] - pos[None]).transpose(2, 0, 1))
+    closest = pairs[np.triu_indices(7, 1)].min()
+    assert info["mindist"] == pytest.approx(closest) and info["d_danger"] == 0.25
+    assert info["adversary"] == 3
+    r = FlockRenderer()
+    lines, _, broken = r._hud_text(pos, vel, np.ones(7, bool), info, spec.flock)
+    assert f"dmin {closest:.3g}/0.25" in lines[-1] and "adversary 3" in lines[-1] and broken
+    # mindist from the state when only d_danger is given (no fitness call needed)
+    lines, _, _ = r._hud_text(pos, vel, np.ones(7, bool), {"J": 1.0, "d_danger": 0.25}, spec.flock)
+    assert f"dmin {closest:.3g}/0.25" in lines[-1]
+    pos2, vel2 = vf.ideal_v(7)
+    frame = r.draw(pos2, vel2, info={"adversary": 3})
+    assert _near(_pixel(frame, r.view, pos2[2]), STYLE.adversary)
+    assert _near(_pixel(frame, r.view, pos2[1]), STYLE.bird)
+    for bad in (0, 8, 2.0, True):
+        with pytest.raises(ValueError, match="adversary"):
+            r.draw(pos2, vel2, info={"adversary": bad})
+    with pytest.raises(ValueError, match="spec"):
+        GameHud("collision")
+    # a game without a figure adds nothing
+    assert GameHud(make_game_spec("rdg")).update(pos2, vel2, info={"t": 0}) == {"t": 0}
+
+
+def test_record_episode_with_the_game_figure(tmp_path):
+    spec = make_game_spec("heading", attack_steps=2, recovery_steps=1)
+    pos, vel = vf.ideal_v(7)
+    states = [(pos + k * vel, _rotate(vel, 8.0 * k)) for k in range(3)]
+    seen = []
+
+    class Spy(FlockRenderer):
+        def draw(self, *args, **kwargs):
+            seen.append(kwargs["info"])
+            return super().draw(*args, **kwargs)
+
+    path = record_episode(states, tmp_path / "h.gif", renderer=Spy(SMALL), game=spec)
+    with Image.open(path) as im:
+        assert im.n_frames == 3
+    assert [round(i["dheading"], 6) for i in seen] == [0.0, 8.0, 16.0]
 
 
 # ----------------------------------------------------------------------------- plots

@@ -5,6 +5,9 @@ names, such as the SMC store's run records and summaries) and writes one figure:
 
 * :func:`plot_success_rates` — per row, the measured success rate with its exact
   (Clopper-Pearson) interval as error bars, beside the paper's value.
+* :func:`plot_success_panels` — success rates with their intervals as series over a
+  category axis, one panel per group (the tables beyond the paper: no paper values);
+  :func:`success_panels_figure` builds the same figure without writing it.
 * :func:`plot_durations` — per label, the distribution of the convergence
   durations of the won runs (box, points, mean; the paper's mean when given).
 * :func:`plot_horizons` — the horizon AMPC used at each step of one game, with its
@@ -29,11 +32,18 @@ from gymnasium.error import DependencyNotInstalled
 
 from vformation.smc import rate_percent
 
-__all__ = ["plot_durations", "plot_horizons", "plot_success_rates"]
+__all__ = [
+    "plot_durations",
+    "plot_horizons",
+    "plot_success_panels",
+    "plot_success_rates",
+    "success_panels_figure",
+]
 
 _MISSING = object()
 _OURS = "#1f77b4"
 _PAPER = "#b0b0b0"
+_SERIES = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
 
 
 def _figure(width: float, height: float):
@@ -183,6 +193,156 @@ def plot_success_rates(
     fig.legend(loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     if title:
         ax.set_title(title)
+    return _save(fig, path)
+
+
+def _point_values(point: Any, k: int) -> dict[str, Any]:
+    """A point of :func:`success_panels_figure`; ``rate`` None when it was not run."""
+    out = {}
+    for name in ("panel", "series", "x"):
+        value = _get(point, name)
+        if value is _MISSING or value is None:
+            raise ValueError(f"points[{k}] has no {name!r}")
+        out[name] = str(value)
+    runs = _get(point, "runs", None)
+    rate = _get(point, "success_rate", None)
+    if rate is None or runs == 0:
+        return {**out, "rate": None, "lo": None, "hi": None, "runs": 0}
+    label = _get(point, "label", None) or f"{out['panel']} {out['series']} {out['x']}"
+    values = _row_values({**_as_dict(point), "label": label}, k)
+    return {**out, "rate": values["rate"], "lo": values["lo"], "hi": values["hi"], "runs": runs}
+
+
+def _as_dict(obj: Any) -> dict[str, Any]:
+    if isinstance(obj, Mapping):
+        return dict(obj)
+    names = ("success_rate", "ci_low", "ci_high", "clopper_pearson", "runs", "label")
+    return {n: getattr(obj, n) for n in names if hasattr(obj, n)}
+
+
+def _first_seen(values: Iterable[str]) -> list[str]:
+    return list(dict.fromkeys(values))
+
+
+def success_panels_figure(
+    points: Iterable[Mapping[str, Any] | Any],
+    *,
+    title: str | None = None,
+    interval_name: str = "95% Clopper-Pearson",
+    x_label: str | None = None,
+) -> Any:
+    """The figure of :func:`plot_success_panels`, not written (a matplotlib ``Figure``).
+
+    Each panel is one axes (titled with its ``panel``, in the order the points first
+    name them); in it, each series is one ``errorbar`` (its label the series name, the
+    same colour in every panel) over the panel's categories ``x``. A point that was not
+    run is no marker but the text "not run" at its category.
+    """
+    data = [_point_values(p, k) for k, p in enumerate(points)]
+    if not data:
+        raise ValueError("points is empty: nothing to plot")
+    seen: set[tuple[str, str, str]] = set()
+    for d in data:
+        key = (d["panel"], d["series"], d["x"])
+        if key in seen:
+            raise ValueError(f"points has two entries for panel, series, x = {key}")
+        seen.add(key)
+    panels = _first_seen(d["panel"] for d in data)
+    series = _first_seen(d["series"] for d in data)
+    colours = {s: _SERIES[i % len(_SERIES)] for i, s in enumerate(series)}
+    cats = {p: _first_seen(d["x"] for d in data if d["panel"] == p) for p in panels}
+    widths = [max(1.6, len(cats[p])) for p in panels]
+    per_category = max(1.05, 0.4 * len(series))  # inches: room for every series' label
+    fig = _figure(max(5.0, 1.2 + per_category * sum(widths)), 4.4)
+    axes = fig.subplots(1, len(panels), sharey=True, width_ratios=widths, squeeze=False)[0]
+    step = 0.72 / max(1, len(series))
+    for ax, panel in zip(axes, panels, strict=True):
+        xs = {c: i for i, c in enumerate(cats[panel])}
+        in_panel = [
+            s for s in series if any(d["panel"] == panel and d["series"] == s for d in data)
+        ]
+        for j, s in enumerate(in_panel):
+            offset = (j - (len(in_panel) - 1) / 2) * step
+            pts = [d for d in data if d["panel"] == panel and d["series"] == s]
+            run = [d for d in pts if d["rate"] is not None]
+            if run:
+                x = np.array([xs[d["x"]] for d in run], dtype=float) + offset
+                y = np.array([d["rate"] for d in run]) * 100
+                err = np.array([[d["rate"] - d["lo"], d["hi"] - d["rate"]] for d in run]).T * 100
+                ax.errorbar(x, y, yerr=err, fmt="o", color=colours[s], ms=5, capsize=4,
+                            label=s, zorder=3)  # fmt: skip
+                # joined only between neighbouring categories: a gap where one was not run
+                joined = np.full(len(cats[panel]), np.nan)
+                joined[[xs[d["x"]] for d in run]] = y
+                ax.plot(np.arange(len(joined)) + offset, joined, color=colours[s], lw=1.2,
+                        zorder=2)  # fmt: skip
+                for xi, d in zip(x, run, strict=True):
+                    # neighbouring series' labels alternate in height so they do not overlap
+                    y_text = d["hi"] * 100 + 1.5 + 7.0 * (j % 2)
+                    ax.text(xi, y_text, f"{rate_percent(d['rate'])}%\nn={d['runs']}",
+                            ha="center", va="bottom", fontsize=7, color=colours[s])  # fmt: skip
+            for d in pts:
+                if d["rate"] is None:
+                    ax.text(xs[d["x"]] + offset, 2, "not run", rotation=90, ha="center",
+                            va="bottom", fontsize=7, color=colours[s], alpha=0.65)  # fmt: skip
+        ax.set_xticks(range(len(cats[panel])), cats[panel], fontsize=9)
+        ax.set_xlim(-0.6, len(cats[panel]) - 0.4)
+        ax.set_title(panel, fontsize=10)
+        ax.grid(axis="y", alpha=0.3, zorder=0)
+        if x_label:
+            ax.set_xlabel(x_label)
+    axes[0].set_ylim(0, 124)
+    axes[0].set_yticks(np.arange(0, 101, 20))
+    axes[0].set_ylabel("controller success rate (%)")
+    from matplotlib.lines import Line2D
+
+    # every series in the legend, also one drawn only as "not run"
+    handles = [Line2D([], [], color=colours[s], marker="o", lw=1.2) for s in series]
+    fig.legend(handles, series, loc="outside lower center", ncol=len(series), fontsize=8,
+               frameon=False, title=f"error bars: {interval_name}", title_fontsize=8)  # fmt: skip
+    if title:
+        fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def plot_success_panels(
+    points: Iterable[Mapping[str, Any] | Any],
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+    interval_name: str = "95% Clopper-Pearson",
+    x_label: str | None = None,
+) -> Path:
+    """Success rates with their intervals as series over categories, in panels.
+
+    For tables without paper values (``vformation plot success --table table4``): e.g.
+    one panel per game, the attackers as series, ``M`` as the categories.
+
+    Parameters
+    ----------
+    points : iterable of dicts (or objects with these attributes)
+        ``panel``, ``series``, ``x`` (str: where the point goes), ``success_rate``,
+        ``ci_low``, ``ci_high`` (fractions in ``[0, 1]``; or a ``clopper_pearson``
+        pair), ``runs`` and optionally ``label``. A point with ``runs == 0`` or
+        ``success_rate`` None is drawn as "not run" (never as 0 %).
+    path : str or PathLike
+        Output file; its suffix picks the format. Parent folders are created.
+    title : str, optional
+    interval_name : str, default "95% Clopper-Pearson"
+    x_label : str, optional
+        The label of every panel's category axis.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        No points, a missing field, two points at one place, a value outside
+        ``[0, 1]`` or an interval that does not contain its rate.
+    """
+    fig = success_panels_figure(points, title=title, interval_name=interval_name, x_label=x_label)
     return _save(fig, path)
 
 

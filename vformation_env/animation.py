@@ -26,7 +26,14 @@ from gymnasium.error import DependencyNotInstalled
 from numpy.typing import ArrayLike, NDArray
 
 from vformation_env.config import FlockConfig, check_real
-from vformation_env.rendering import DEFAULT_SIZE, RENDER_FPS, FlockRenderer, require_pillow
+from vformation_env.games import GameSpec
+from vformation_env.rendering import (
+    DEFAULT_SIZE,
+    RENDER_FPS,
+    FlockRenderer,
+    GameHud,
+    require_pillow,
+)
 
 __all__ = ["EpisodeRecorder", "record_episode", "save_animation", "ANIMATION_FORMATS"]
 
@@ -206,6 +213,7 @@ def record_episode(
     size: tuple[int, int] = DEFAULT_SIZE,
     config: FlockConfig | None = None,
     title: str | None = None,
+    game: GameSpec | None = None,
 ) -> Path:
     """Draw an episode, one frame per state, and write it to ``path``.
 
@@ -227,6 +235,10 @@ def record_episode(
         Model constants for every frame.
     title : str, optional
         Shown on the right of the heads-up line (unless a state's info has one).
+    game : GameSpec, optional
+        The game played: its own figure joins the heads-up line (the energy, heading
+        or collision game's; :class:`~vformation_env.rendering.GameHud`), and its
+        flock constants are the default ``config``.
 
     Returns
     -------
@@ -234,9 +246,14 @@ def record_episode(
     """
     r = renderer if renderer is not None else FlockRenderer(size)
     r.reset()
+    hud = None if game is None else GameHud(game)
+    if config is None and game is not None:
+        config = game.flock
     frames = []
     for k, state in enumerate(states):
         pos, vel, alive, disp, info = _unpack(state, k)
+        if hud is not None:
+            info = hud.update(pos, vel, alive, info)
         if title is not None:
             info.setdefault("title", title)
         frames.append(r.draw(pos, vel, alive, disp=disp, info=info, config=config))

@@ -11,7 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from vformation.experiments import PAPER_DELTA, TABLES
+from vformation.experiments import BEYOND_TABLES, PAPER_DELTA, TABLES, PaperTable, beyond_table
+from vformation.experiments.beyond import TABLE4_PLANS, table5_grid, table5_label
+from vformation.experiments.removal_search import default_search_path
 from vformation.smc import Store, config_id, game_seed_sequence, open_store
 
 from .common import DEFAULT_DB, UsageError, print_json, refuse_existing
@@ -61,10 +63,54 @@ def _paper_rows() -> dict[str, Any]:
     }
 
 
+def _table(args: argparse.Namespace) -> PaperTable:
+    """The table ``--table`` names; ``table5`` is read from ``--search-file``."""
+    search_file = getattr(args, "search_file", None)
+    if search_file is not None and args.table != "table5":
+        raise UsageError("--search-file: only --table table5 takes it")
+    if args.table in TABLES:
+        return TABLES[args.table]
+    if args.table == "table5":
+        path = default_search_path() if search_file is None else search_file
+        try:
+            return beyond_table("table5", search_file=path)
+        except ValueError as exc:
+            raise UsageError(f"--search-file: {exc}") from None
+    return beyond_table(args.table)
+
+
+def _beyond_layout(table: PaperTable) -> dict[str, tuple[str, str, str]]:
+    """``label -> (panel, series, x)`` of every row of a table beyond the paper, the
+    unavailable ones included: Table 4 a panel per game (and collision channel), the
+    attackers as series, ``M`` left to right; Table 5 one panel, ``B`` left to right,
+    a series per ``R``."""
+    if table.name == "table4":
+        attackers = {"random": "random attacker", "ampc": "AMPC attacker"}
+        games = {"energy": "Energy", "heading": "Heading"}
+        layout = {}
+        for plan in TABLE4_PLANS:
+            params = dict(plan.params)
+            panel = games.get(plan.game) or f"Collision {params.get('channel', 'spoof')}"
+            x = f"M={params['M']:g}" if "M" in params else "(no M)"
+            layout[plan.label] = (panel, attackers.get(plan.attacker, plan.attacker), x)
+        return layout
+    labels = [r.label for r in table.rows] + [name for name, _ in table.unavailable]
+    layout = {}
+    for b, r in table5_grid():
+        head = table5_label(b, r)
+        for label in labels:
+            if label == head or label.startswith(head + ":"):
+                layout[label] = ("RBG, the R removed that hurt most", f"R={r}", str(b))
+    return layout
+
+
 def _table_selection(args: argparse.Namespace, store: Store) -> list[tuple[str, str, Any]]:
     """``(label, config_id, paper row)`` of the rows of ``--table`` found in the store."""
-    table = TABLES[args.table]
-    rows = [table.row(label) for label in args.row] if args.row else list(table.rows)
+    table = _table(args)
+    try:
+        rows = [table.row(label) for label in args.row] if args.row else list(table.rows)
+    except ValueError as exc:
+        raise UsageError(f"--row: {exc}") from None
     options = controller_options(args)
     if args.controller is not None or options:
         rows = [
@@ -138,6 +184,8 @@ def _plot_selection(args: argparse.Namespace, store: Store) -> list[tuple[str, s
 
 
 def _plot_success(args: argparse.Namespace) -> dict[str, Any]:
+    if args.table in BEYOND_TABLES:
+        return _plot_success_beyond(args)
     from vformation.plots import plot_success_rates
     from vformation.smc import summarize
 
@@ -160,6 +208,37 @@ def _plot_success(args: argparse.Namespace) -> dict[str, Any]:
     title = args.title if args.title is not None else _plot_title(args, "success rate")
     level = f"{100 * (1 - args.alpha):g}% Clopper-Pearson"
     path = plot_success_rates(rows, args.out, title=title, interval_name=level)
+    return {"rows": rows, "out": str(path)}
+
+
+def _plot_success_beyond(args: argparse.Namespace) -> dict[str, Any]:
+    """``plot success --table table4|table5``: panels of series (no paper values); a row
+    with no stored games is drawn as "not run"."""
+    from vformation.plots import plot_success_panels
+    from vformation.smc import summarize
+
+    table = _table(args)
+    layout = _beyond_layout(table)
+    wanted = set(args.row) if args.row else None
+    with _open_store(args) as store:
+        found = {label: cid for label, cid, _ in _table_selection(args, store)}
+        rows = []
+        for label, (panel, series, x) in layout.items():
+            if wanted is not None and label not in wanted:
+                continue
+            row: dict[str, Any] = {"label": label, "panel": panel, "series": series, "x": x}
+            cid = found.get(label)
+            if cid is None:
+                row.update(runs=0, wins=0, success_rate=None, ci_low=None, ci_high=None)
+            else:
+                s = summarize(store.runs(cid), PAPER_DELTA, args.alpha, label, config_id=cid)
+                row.update(runs=s.runs, wins=s.wins, success_rate=s.success_rate,
+                           ci_low=s.clopper_pearson[0], ci_high=s.clopper_pearson[1])  # fmt: skip
+            rows.append({**row, "config_id": cid})
+    title = args.title if args.title is not None else _plot_title(args, "success rate")
+    level = f"{100 * (1 - args.alpha):g}% Clopper-Pearson"
+    x_label = "attack budget M" if table.name == "table4" else "B (birds in the flock)"
+    path = plot_success_panels(rows, args.out, title=title, interval_name=level, x_label=x_label)
     return {"rows": rows, "out": str(path)}
 
 
@@ -191,7 +270,7 @@ def _plot_durations(args: argparse.Namespace) -> dict[str, Any]:
 
 def _plot_title(args: argparse.Namespace, what: str) -> str:
     if args.table is not None:
-        return f"{TABLES[args.table].title.split(':')[0]}: {what}"
+        return f"{_table(args).title.split(':')[0]}: {what}"
     return what[0].upper() + what[1:]
 
 
@@ -304,9 +383,16 @@ def _add_plot_selection(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--db", help=f"SQLite store of finished games (default: {DEFAULT_DB})")
     s.add_argument(
         "--table",
-        choices=sorted(TABLES),
-        help="the rows of a paper table, beside the paper's values (default: every "
-        "configuration in the store)",
+        choices=sorted({*TABLES, *BEYOND_TABLES}),
+        help="the rows of a table, beside the paper's values (table4 and table5, beyond "
+        "the paper, have none: 'success' draws them as panels of series, a row without "
+        "stored games as 'not run'; default: every configuration in the store)",
+    )
+    s.add_argument(
+        "--search-file",
+        metavar="PATH",
+        help="with --table table5: the removal search's JSON, as 'vformation reproduce "
+        f"table5' takes it (default {default_search_path()})",
     )
     s.add_argument("--row", action="append", metavar="LABEL", help="with --table: only this row")
     s.add_argument(
@@ -336,7 +422,9 @@ _PLOT_EXAMPLES = {
     "success": "examples:\n"
     "  vformation plot success --table table1 --out docs/img/table1_success.png\n"
     "  vformation plot success --table table3 --row 'AMPC M=1.00' --out m1.png --overwrite\n"
-    "  vformation plot success --db results/t3.sqlite --config 'RDG M=0.75' --out rdg.pdf",
+    "  vformation plot success --db results/t3.sqlite --config 'RDG M=0.75' --out rdg.pdf\n"
+    "  vformation plot success --table table4 --db results/beyond.sqlite --out table4.png\n"
+    "  vformation plot success --table table5 --search-file search.json --out table5.png",
     "durations": "examples:\n"
     "  vformation plot durations --table table2 --out docs/img/table2_durations.png\n"
     "  vformation plot durations --table table1 --row 'bird 3' --out bird3.svg\n"

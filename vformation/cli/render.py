@@ -89,20 +89,22 @@ def _render(args: argparse.Namespace) -> int:
             )
     exp = experiment_from_args(args)
     from vformation_env.animation import save_animation
-    from vformation_env.rendering import FlockRenderer, require_pillow
+    from vformation_env.rendering import FlockRenderer, GameHud, require_pillow
 
     renderer = FlockRenderer(args.size)  # Pillow is checked before the game is played
     progress = not args.no_progress
     spec, game, states = _played_states(exp, args.seed, args.index, progress=progress)
     title = args.title if args.title is not None else exp.label
     frames = []
+    hud = GameHud(spec)  # the game's own figure (energy, heading, distance) beside J
     with progress_bar("drawing", " frames", progress, total=len(states)) as bar:
         spoofed = spec.attack_channel == "spoof"  # the offsets: ghost birds where seen
         for pos, vel, alive, disp, info in states:
             ghost = pos + disp if spoofed and disp is not None else None
+            shown = hud.update(pos, vel, alive, {**info, "title": title})
             frames.append(
                 renderer.draw(pos, vel, alive, disp=None if spoofed else disp,
-                              info={**info, "title": title}, config=spec.flock, ghost=ghost)
+                              info=shown, config=spec.flock, ghost=ghost)
             )  # fmt: skip
             bar.update(1)
     written: list[str] = []

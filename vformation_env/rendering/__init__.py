@@ -9,6 +9,7 @@
 :mod:`~vformation_env.rendering.style`        colours, sizes, fonts, the lazy Pillow import
 :mod:`~vformation_env.rendering.renderer`     :class:`FlockRenderer`: draws a frame
 :mod:`~vformation_env.rendering.window`       the ``render_mode="human"`` window
+:mod:`~vformation_env.rendering.game_hud`     :class:`GameHud`: a game's figure over an episode
 ============================================  =============================================
 
 What a frame shows:
@@ -29,7 +30,12 @@ What a frame shows:
 * **removed** birds faded, without cone, taking no part in the field;
 * a **heads-up line**: the step, ``J`` with its parts ``VM``, ``CV`` and ``UB``,
   "V-formation" when ``J < phi``, the horizon the controller used, the mean speed
-  and the birds left; and a scale bar and a colour key at the bottom.
+  and the birds left; for the games of ``docs/games.md`` their own figure: energy,
+  the steps out of a V and the energy so far against their budgets; heading,
+  ``dheading`` against ``theta_max``; collision, the closest pair's distance against
+  ``d_danger`` (and the adversary bird, drawn in ``style.adversary``), with "bound
+  broken" once a bound is (see :class:`GameHud`); and a scale bar and a colour key at
+  the bottom.
 
 The view follows the flock: it is centred on the centroid of the birds in the flock
 and keeps its scale (world units per pixel) until the flock grows past the frame or
@@ -74,6 +80,7 @@ from __future__ import annotations
 
 from vformation_env.rendering.camera import Camera, View
 from vformation_env.rendering.field import flock_heading, upwash_field
+from vformation_env.rendering.game_hud import GameHud
 from vformation_env.rendering.renderer import FlockRenderer
 from vformation_env.rendering.style import (
     DEFAULT_SIZE,
@@ -91,6 +98,7 @@ __all__ = [
     "Camera",
     "FlockRenderer",
     "FlockStyle",
+    "GameHud",
     "HeadlessDisplayError",
     "View",
     "flock_heading",

@@ -32,6 +32,7 @@ from vformation_env.rendering.style import (
     require_pillow,
 )
 from vformation_env.rendering.window import _Window
+from vformation_env.trace import min_pair_distance
 
 __all__ = ["FlockRenderer"]
 
@@ -139,6 +140,16 @@ class FlockRenderer:
             Heads-up values, all optional: ``"t"`` (or ``"step"``), ``"J"``,
             ``"vm"``, ``"cv"``, ``"ub"`` (computed from the state when ``J`` is
             absent), ``"horizon"`` (the horizon AMPC used) and ``"title"`` (text).
+            The game's own figure (``docs/games.md``), each shown when given:
+            ``"out_of_v"`` and ``"max_out_of_v"`` (counted steps with ``J >= phi``
+            so far, and the budget ``K``), ``"energy"`` and ``"max_energy"`` (the
+            counted ``sum(UB - 1)`` so far, and ``E_max``): the energy game;
+            ``"dheading"`` and ``"theta_max"`` (degrees): the heading game;
+            ``"mindist"`` (computed from the state when absent and ``"d_danger"`` is
+            given) and ``"d_danger"``: the collision game; ``"adversary"`` (bird
+            number ``1..B``), drawn in ``style.adversary``. A broken bound shows
+            "bound broken" on the right. :class:`~vformation_env.rendering.GameHud`
+            keeps these figures over an episode.
         config : FlockConfig, optional
             Model constants (``w`` for the wings, ``theta`` for the cones, the field,
             ``phi``); the paper's defaults when omitted.
@@ -170,6 +181,7 @@ class FlockRenderer:
                 raise ValueError(f"ghost must be a finite array of shape {pos_a.shape}")
         if info is not None and not isinstance(info, Mapping):
             raise ValueError(f"info must be a mapping (dict), got {type(info).__name__}")
+        adversary = _adversary(info or {}, len(pos_a))
         shown = pos_a[alive_a] if np.any(alive_a) else pos_a
         view = self.camera.update(shown)
         self.view = view
@@ -178,7 +190,7 @@ class FlockRenderer:
         ss = 2 if self.style.antialias else 1
         img = self._background(pos_a, vel_a, alive_a, cfg, view, heading, ss)
         draw = self._ImageDraw.Draw(img, "RGBA")
-        self._draw_birds(draw, view, ss, pos_a, vel_a, alive_a, disp_a, cfg, heading)
+        self._draw_birds(draw, view, ss, pos_a, vel_a, alive_a, disp_a, cfg, heading, adversary)
         if ghost_a is not None:
             self._draw_ghosts(draw, view, ss, pos_a, alive_a, ghost_a)
         if ss > 1:
@@ -252,7 +264,7 @@ class FlockRenderer:
         self._field_image = img.copy()
         return img
 
-    def _draw_birds(self, draw, view, ss, pos, vel, alive, disp, cfg, heading):
+    def _draw_birds(self, draw, view, ss, pos, vel, alive, disp, cfg, heading, adversary=-1):
         st = self.style
         ppu = ss / view.upp  # pixels per world unit on the drawing canvas
         pix = view.world_to_pixel(pos) * ss
@@ -286,6 +298,8 @@ class FlockRenderer:
         for i in order:
             a = 255 if alive[i] else st.removed_alpha
             body = st.bird if alive[i] else st.removed
+            if i == adversary:
+                body = st.adversary
             wing = st.wing if alive[i] else st.removed
             arrow = st.arrow if alive[i] else st.removed
             p0 = pix[i]
@@ -325,8 +339,9 @@ class FlockRenderer:
             draw.text((x + 1, y + 1), text, font=self._font, fill=(0, 0, 0, a), anchor="mm")
             draw.text((x, y), text, font=self._font, fill=(255, 255, 255, a), anchor="mm")
 
-    def _hud_text(self, pos, vel, alive, info, cfg) -> tuple[str, str, bool]:
-        """The heads-up line in a long and a short form, and whether ``J < phi``."""
+    def _hud_text(self, pos, vel, alive, info, cfg) -> tuple[list[str], bool, bool]:
+        """The heads-up line from longest to shortest form, whether ``J < phi`` and
+        whether a bound of the game is broken."""
         j_val = info.get("J")
         parts3 = [info.get("vm"), info.get("cv"), info.get("ub")]
         if j_val is None:
@@ -356,26 +371,30 @@ class FlockRenderer:
             if v is not None
         ]
         long_j = [j_txt[0] + "  (" + "  ".join(sub) + ")"] if j_txt and sub else j_txt
+        game, broken = _game_text(info, pos, alive)
         sep = "   "
         is_v = j_val is not None and math.isfinite(j_val) and j_val < cfg.phi
-        return sep.join(head + long_j + tail), sep.join(head + j_txt + tail), is_v
+        forms = [head + long_j + game + tail, head + j_txt + game + tail, head + j_txt + game]
+        return [sep.join(f) for f in forms], is_v, broken
 
     def _draw_hud(self, draw, pos, vel, alive, info, cfg):
         width, _ = self.size
         font = self._font
-        long_line, short_line, is_v = self._hud_text(pos, vel, alive, info, cfg)
+        forms, is_v, broken = self._hud_text(pos, vel, alive, info, cfg)
         bar_h = self._bar_height
         mid = bar_h / 2
         draw.rectangle([0, 0, width, bar_h], fill=(0, 0, 0, 150))
         right = width - 8
-        if is_v:
-            draw.text(
-                (right, mid), "V-formation", font=font, fill=(120, 230, 120, 255), anchor="rm"
-            )
-            right -= draw.textlength("V-formation", font=font) + 12
+        for flag, text, colour in (
+            (broken, "bound broken", (255, 110, 90, 255)),
+            (is_v, "V-formation", (120, 230, 120, 255)),
+        ):
+            if flag:
+                draw.text((right, mid), text, font=font, fill=colour, anchor="rm")
+                right -= draw.textlength(text, font=font) + 12
         title = info.get("title")
         room = right - 8
-        line = long_line if draw.textlength(long_line, font=font) <= room else short_line
+        line = next((f for f in forms if draw.textlength(f, font=font) <= room), forms[-1])
         draw.text((8, mid), line, font=font, fill=TEXT_WHITE, anchor="lm")
         if title:
             room -= draw.textlength(line, font=font) + 16
@@ -407,6 +426,57 @@ class FlockRenderer:
         draw.rectangle([kx - 1, ky - 1, kx + key_w, ky + key_h], outline=(255, 255, 255, 160))
         draw.text((kx - 6, y), "downwash", font=font, fill=TEXT_WHITE, anchor="rm")
         draw.text((kx + key_w + 6, y), "upwash", font=font, fill=TEXT_WHITE, anchor="lm")
+
+
+def _adversary(info: Mapping[str, Any], n_birds: int) -> int:
+    """The 0-based index of ``info["adversary"]`` (bird number ``1..B``); -1 when absent."""
+    number = info.get("adversary")
+    if number is None:
+        return -1
+    if isinstance(number, bool) or not isinstance(number, int | np.integer):
+        raise ValueError(f"info['adversary'] must be a bird number in 1..{n_birds}, got {number!r}")
+    if not 1 <= number <= n_birds:
+        raise ValueError(f"info['adversary'] must be in 1..{n_birds}, got {number}")
+    return int(number) - 1
+
+
+def _game_text(info: Mapping[str, Any], pos: NDArray, alive: NDArray) -> tuple[list[str], bool]:
+    """The game's figure on the heads-up line, and whether one of its bounds is broken."""
+    parts: list[str] = []
+    broken = False
+    out, k_max = info.get("out_of_v"), info.get("max_out_of_v")
+    if out is not None or k_max is not None:
+        parts.append(f"out of V {_fmt_int(out)}/{_fmt_int(k_max)}")
+        broken |= out is not None and k_max is not None and out > k_max
+    energy, e_max = info.get("energy"), info.get("max_energy")
+    if energy is not None or e_max is not None:
+        parts.append(f"E {_fmt_short(energy)}/{_fmt_short(e_max)}")
+        broken |= energy is not None and e_max is not None and energy > e_max
+    dh, theta = info.get("dheading"), info.get("theta_max")
+    if dh is not None or theta is not None:
+        dh_txt = "-" if dh is None else f"{float(dh):+.1f}"
+        parts.append(f"dheading {dh_txt}/{_fmt_short(theta)} deg")
+        broken |= dh is not None and theta is not None and abs(dh) > theta
+    d_min, d_danger = info.get("mindist"), info.get("d_danger")
+    if d_min is None and d_danger is not None:
+        d_min = float(min_pair_distance(pos, alive))  # NaN with fewer than two birds
+    if d_min is not None or d_danger is not None:
+        parts.append(f"dmin {_fmt_short(d_min)}/{_fmt_short(d_danger)}")
+        broken |= d_min is not None and d_danger is not None and d_min < d_danger
+    if info.get("adversary") is not None:
+        parts.append(f"adversary {info['adversary']}")
+    return (["  ".join(parts)] if parts else []), bool(broken)
+
+
+def _fmt_int(x: Any) -> str:
+    return "-" if x is None else str(int(x))
+
+
+def _fmt_short(x: Any) -> str:
+    if x is None:
+        return "-"
+    x = float(x)
+    return f"{x:.3g}" if math.isfinite(x) and abs(x) < 1e4 else str(x)
 
 
 def _fmt(x: float | None) -> str:

@@ -102,6 +102,8 @@ class FlockStyle:
     font_px : int or None, default None
         Text size; ``None`` scales it with the frame height.
     bird, wing, arrow, attack, cone, removed : RGB colours
+    adversary : RGB colour
+        Body of the bird the attacker flies (the collision game's ``bird`` channel).
     field_stops : three RGB colours
         Background colour at downwash ``-1``, at ``0`` and at upwash ``+1``.
     removed_alpha : int, default 110
@@ -127,6 +129,7 @@ class FlockStyle:
     attack: Colour = (255, 140, 0)
     cone: Colour = (245, 245, 250)
     removed: Colour = (150, 150, 150)
+    adversary: Colour = (156, 64, 230)
     field_stops: tuple[Colour, Colour, Colour] = ((14, 22, 52), (74, 104, 148), (250, 246, 205))
     removed_alpha: int = 110
 
@@ -138,7 +141,7 @@ class FlockStyle:
             check_int("font_px", self.font_px, low=6, high=200)
         check_int("removed_alpha", self.removed_alpha, low=0, high=255)
         for f in fields(self):
-            if f.name in ("bird", "wing", "arrow", "attack", "cone", "removed"):
+            if f.name in ("bird", "wing", "arrow", "attack", "cone", "removed", "adversary"):
                 _check_colour(f.name, getattr(self, f.name))
         if len(self.field_stops) != 3:
             raise ValueError(f"field_stops must hold 3 colours, got {self.field_stops!r}")
