@@ -152,6 +152,29 @@ def test_table4_counts_the_games_smc_played(capsys, tmp_path, monkeypatch):
     assert row["config_id"] == smc["config_id"]
 
 
+def test_stored_plays_nothing_and_lists_rows_not_run(capsys, tmp_path, monkeypatch):
+    db = tmp_path / "s.sqlite"
+    argv = ["--game", "heading", "--M", "0.5", "--attacker", "random", "--seed", "0"]
+    smc = run_json(capsys, "smc", *argv, "--runs", "3", "--db", db, *ZERO)
+
+    def refuse(config, game_index, master_seed):
+        raise AssertionError("--stored played a game")
+
+    monkeypatch.setattr(experiments, "play_experiment", refuse)
+    out = run_json(capsys, "reproduce", "table4", "--stored", "--row", "Heading random M=0.50",
+                   "--row", "Energy random M=0.50", "--db", db, *ZERO)  # fmt: skip
+    (row,) = out["rows"]  # 3 stored of the default 200; the energy row has none
+    assert row["label"] == "Heading random M=0.50"
+    assert row["runs"] == 3 and row["wins"] == smc["wins"]
+    assert {"label": "Energy random M=0.50", "reason": NOT_RUN} in out["unavailable"]
+    out = run_json(capsys, "reproduce", "table4", "--stored", "--runs", "2",
+                   "--row", "Heading random M=0.50", "--db", db, *ZERO)  # fmt: skip
+    assert out["rows"][0]["runs"] == 2  # at most --runs
+
+
+NOT_RUN = "not run yet: no stored game (run it without --stored)"
+
+
 def test_table4_json_shape_and_statistics(capsys, tmp_path):
     db = tmp_path / "t4.sqlite"
     out = run_json(capsys, "reproduce", "table4", "--row", "Energy random M=0.50",

@@ -4,7 +4,7 @@ Subcommands (``vformation COMMAND --help`` for each, with examples)::
 
     vformation play       one game, step by step (J and its parts, the horizon)
     vformation smc        N i.i.d. games of one experiment, resumable, with intervals
-    vformation reproduce  the paper's Tables 1-3, each row beside the paper's numbers
+    vformation reproduce  the paper's Tables 1-3 beside the paper's numbers, and Tables 4-5
     vformation render     one game drawn: PNG frames (--out DIR) and/or a GIF/MP4 (--save)
     vformation plot       figures from the SMC store: success, durations, horizons
     vformation train      Stable-Baselines3 training (added by the ``train`` package)
@@ -42,12 +42,16 @@ JSON output (``--json``; rates are fractions in ``[0, 1]``, a missing mean is ``
   or ``{theta, indiff, p0, p1, alpha, beta, decision}``; ``p0``, ``p1``: the indifference
   region, :func:`vformation.smc.stats.indifference_region`).
 * ``reproduce``: ``{"table", "title", "runs", "master_seed", "db", "db_sources", "alpha",
-  "delta", "paper_runs", "verdict_rule", "rows": [...]}``, each row
+  "delta", "paper_runs", "verdict_rule", "rows": [...], "unavailable": [...]}``, each row
   ``{label, runs, wins, success_rate, ci_low, ci_high, hoeffding_half_width,
   mean_duration, mean_horizon, collisions, mean_wall_time, paper: {success,
   success_percent, duration, horizon}, paper_success, paper_interval, paper_in_ci,
-  ours_in_paper_interval, verdict, config_id, experiment}``
-  (see :class:`vformation.experiments.RowResult`).
+  ours_in_paper_interval, verdict, statistics, config_id, experiment}``
+  (see :class:`vformation.experiments.RowResult`). In Tables 4 and 5 (no paper numbers)
+  the ``paper*`` and ``verdict`` entries are ``null``, ``statistics`` holds the row's
+  per-game medians (e.g. ``median_energy``), and ``unavailable`` lists ``[label,
+  reason]`` of the rows this version cannot play yet; ``reproduce table5 --search``
+  adds a ``search`` entry.
 * ``render``: ``label``, ``experiment``, ``seed``, ``index``, the run record, ``frames``
   (states drawn, ``steps + 1``), ``size`` (``[width, height]``), ``out``, ``files`` (the
   PNGs written) and ``saved`` (the animation, or ``null``).

@@ -7,6 +7,7 @@ import argparse
 import json
 import shlex
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from vformation.argtypes import nonnegative_int, positive_int
@@ -118,7 +119,17 @@ def _reproduce(args: argparse.Namespace) -> int:
         results = reproduce(
             table, runs, args.seed, store, options=options, rows=args.row or None,
             controller=args.controller, controller_options=controller_options(args),
+            stored_only=args.stored,
         )  # fmt: skip
+    if args.stored:  # the rows with no stored game: listed as not run, below the table
+        shown = {r.label for r in results}
+        asked = args.row or [r.label for r in table.rows]
+        not_run = tuple(
+            (label, "not run yet: no stored game (run it without --stored)")
+            for label in asked
+            if label not in shown
+        )
+        table = replace(table, unavailable=table.unavailable + not_run)
     if args.json:
         out: dict[str, Any] = {
             "table": table.name,
@@ -399,6 +410,12 @@ def add_reproduce_command(subparsers: argparse._SubParsersAction) -> None:
         "--row", action="append", metavar="LABEL", help="only this row (repeatable)"
     )
     parser.add_argument("--list", action="store_true", help="list the rows and exit")
+    parser.add_argument(
+        "--stored",
+        action="store_true",
+        help="play no game: each row over the games the store already holds from game 0 "
+        "(at most --runs); a row with none is listed as not run",
+    )
     parser.add_argument(
         "--delta", type=unit_interval, default=PAPER_DELTA, help="Hoeffding delta (0.01)"
     )

@@ -26,6 +26,7 @@ from vformation.smc import (
     RunRecord,
     Store,
     Summary,
+    config_id,
     hoeffding_half_width,
     opened,
 )
@@ -414,6 +415,7 @@ def reproduce(
     rows: Iterable[str] | None = None,
     controller: str | None = None,
     controller_options: Mapping[str, Any] | None = None,
+    stored_only: bool = False,
 ) -> list[RowResult]:
     """Run every row of a table into one store and compare it with the paper.
 
@@ -450,6 +452,10 @@ def reproduce(
     controller_options : dict, optional
         Options merged into (or, with another ``controller``, replacing) each row's
         controller options, e.g. ``{"preset": "paper"}``.
+    stored_only : bool, default False
+        Play no game: each row is summarised over its games ``0 .. n - 1`` already in
+        the store (``n`` at most ``runs``), and a row with no such game is left out of
+        the result.
 
     Returns
     -------
@@ -479,7 +485,10 @@ def reproduce(
     results = []
     with opened(db) as store:
         for r in chosen:
-            summary = run_experiment(r.experiment, runs, master_seed, store, options=options)
+            n = stored_prefix(store, r.experiment, master_seed, runs) if stored_only else runs
+            if n == 0:
+                continue
+            summary = run_experiment(r.experiment, n, master_seed, store, options=options)
             found = _statistics(r, store, summary, master_seed)
             if r.paper is None:
                 results.append(RowResult(tab.name, r, summary, statistics=found))
@@ -490,6 +499,16 @@ def reproduce(
             )  # fmt: skip
             results.append(RowResult(tab.name, r, summary, word, a, b, interval, found))
     return results
+
+
+def stored_prefix(store: Store, experiment: Experiment, master_seed: int, runs: int) -> int:
+    """How many of the games ``0 .. runs - 1`` of ``experiment`` the store holds in a row
+    from game 0 (its own and its sources' games of ``master_seed``)."""
+    done = store.done_indices(config_id(experiment.to_config()), master_seed)
+    n = 0
+    while n < runs and n in done:
+        n += 1
+    return n
 
 
 def _statistics(
