@@ -58,14 +58,21 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 import vformation_env  # noqa: F401
 from agents.neural import ARCHITECTURES, NeuralController, build_policy, save_policy
 from agents.sb3 import SB3Player
+from train.batched_ppo import BatchedPPO
 from train.config import TrainConfig, algo_defaults
 from train.training import TimeoutBootstrap, make_model, train
-from train.vec_env import make_vec_env
+from train.vec_env import GymnasiumVecEnv, make_vec_env, make_vector_env
 from vformation.registry import DISTILLED_MODEL, make_player
 from vformation_env.games import Game, make_game_spec
 from vformation_env.match import observe
 
 ENV_ID = "vformation/RemoveBirds-v0"
+#: The settings of docs/rl.md's RBG runs, each benchmarked with SB3's loop and with
+#: BatchedPPO: name -> (flocks, PPO hyper-parameters).
+LEARNING_SETTINGS: dict[str, tuple[int, dict[str, Any]]] = {
+    "RBG setting 256x16, 512x5": (256, {"n_steps": 16, "batch_size": 512, "n_epochs": 5}),
+    "RBG setting 512x16, 1024x3": (512, {"n_steps": 16, "batch_size": 1024, "n_epochs": 3}),
+}
 #: The rows' names: the baselines, then one per vector ``K``.
 PENDULUM = "Pendulum-v1, DummyVecEnv(8)"
 DUMMY = "RemoveBirds-v0, DummyVecEnv(8)"
@@ -78,12 +85,23 @@ def _vector_row(k: int) -> str:
 
 
 class Row:
-    """One benchmarked setting: how to build its ``VecEnv`` and its PPO parameters."""
+    """One benchmarked setting: how to build its environments, its PPO parameters
+    (``hyperparams`` over the defaults of ``kind``) and who runs PPO's loop
+    (``learner``: ``"sb3"``, ``model.learn`` on a ``VecEnv``; ``"batched"``,
+    :class:`train.batched_ppo.BatchedPPO` on the vector environment itself)."""
 
-    def __init__(self, make: Callable[[], Any], n_envs: int, kind: str) -> None:
+    def __init__(
+        self,
+        make: Callable[[], Any],
+        n_envs: int,
+        kind: str,
+        hyperparams: dict[str, Any] | None = None,
+        learner: str = "sb3",
+    ) -> None:
         self.make = make
         self.n_envs = n_envs
-        self.hyperparams = algo_defaults("ppo", n_envs, kind)
+        self.hyperparams = {**algo_defaults("ppo", n_envs, kind), **(hyperparams or {})}
+        self.learner = learner
 
     @property
     def rollout(self) -> int:
@@ -95,7 +113,7 @@ def _pendulum() -> Any:
     return VecMonitor(DummyVecEnv([lambda: gym.make("Pendulum-v1") for _ in range(DUMMY_ENVS)]))
 
 
-def _rows(vector_envs: list[int]) -> dict[str, Row]:
+def _rows(vector_envs: list[int], settings: bool = True) -> dict[str, Row]:
     rows = {
         PENDULUM: Row(_pendulum, DUMMY_ENVS, "dummy"),
         DUMMY: Row(lambda: make_vec_env(ENV_ID, {}, DUMMY_ENVS, "dummy")[0], DUMMY_ENVS, "dummy"),
@@ -104,12 +122,52 @@ def _rows(vector_envs: list[int]) -> dict[str, Row]:
         rows[_vector_row(k)] = Row(
             lambda k=k: make_vec_env(ENV_ID, {}, k, "vector")[0], k, "vector"
         )
+    if not settings:
+        return rows
+    for name, (k, hyperparams) in LEARNING_SETTINGS.items():
+        for learner in ("sb3", "batched"):
+            make = (
+                (lambda k=k: make_vec_env(ENV_ID, {}, k, "vector")[0])
+                if learner == "sb3"
+                else (lambda k=k: make_vector_env(ENV_ID, {}, k))
+            )
+            rows[f"{name}, {learner}"] = Row(make, k, "vector", hyperparams, learner)
     return rows
+
+
+def _batched_rate(row: Row, timesteps: int) -> dict[str, float]:
+    """:func:`_ppo_rate` for a row of :class:`train.batched_ppo.BatchedPPO`."""
+    gvec = row.make()
+    model = make_model("ppo", GymnasiumVecEnv(gvec, info_keys=()), seed=0, **row.hyperparams)
+    learner = BatchedPPO(model, gvec, seed=0)
+    learner.learn(row.rollout, log_interval=0)  # warm-up: compile, allocate
+    rounds = max(1, round(timesteps / row.rollout))
+    spent = {"collect": 0.0, "update": 0.0}
+    start, cpu = time.perf_counter(), time.process_time()
+    for _ in range(rounds):
+        tick = time.perf_counter()
+        learner.collect_rollout()
+        tock = time.perf_counter()
+        learner.update()
+        spent["collect"] += tock - tick
+        spent["update"] += time.perf_counter() - tock
+    wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu
+    gvec.close()
+    steps = rounds * row.rollout
+    return {
+        "rate": steps / wall,
+        "cpu_rate": steps / cpu,
+        "collect_s": spent["collect"],
+        "update_s": spent["update"],
+    }
 
 
 def _ppo_rate(row: Row, timesteps: int) -> dict[str, float]:
     """PPO timesteps/s over ``timesteps`` (whole rollouts) after one warm-up rollout,
     with the time split between collecting and updating."""
+    if row.learner == "batched":
+        return _batched_rate(row, timesteps)
     venv = row.make()
     model = make_model("ppo", venv, seed=0, **row.hyperparams)
     spent = {"collect": 0.0, "update": 0.0}
@@ -257,13 +315,14 @@ def _measure(
     raw_name = f"RemoveBirds-v0, FlockVectorEnv K={largest} (bare, serial)"
     for _ in range(args.repeats):
         for name, row in rows.items():
-            vector = name.startswith("RemoveBirds-v0, vector")
+            vector = row.n_envs > DUMMY_ENVS
             budget = args.vector_timesteps if vector else args.timesteps
             got = _ppo_rate(row, budget)
             if got["rate"] > ppo.get(name, {"rate": 0.0})["rate"]:
                 ppo[name] = got
-            n_steps = max(20, args.env_steps // row.n_envs)
-            steps[name] = max(steps.get(name, 0.0), _step_rate(row.make(), n_steps))
+            if row.learner == "sb3":
+                n_steps = max(20, args.env_steps // row.n_envs)
+                steps[name] = max(steps.get(name, 0.0), _step_rate(row.make(), n_steps))
         raw = _raw_vector_rate(largest, max(20, args.env_steps // largest))
         steps[raw_name] = max(steps.get(raw_name, 0.0), raw)
     return ppo, steps
@@ -280,10 +339,11 @@ def _report(
         shape = f"{row.rollout}/{hp['batch_size']}/{hp.get('n_epochs', 10)}"
         got = ppo[name]
         share = got["update_s"] / (got["collect_s"] + got["update_s"])
+        env_rate = f"{steps[name]:>12,.0f}" if name in steps else f"{'-':>12}"
         print(
             f"{name:<46} {shape:>21} {got['rate']:>12,.0f} {got['cpu_rate']:>10,.0f} "
             f"{got['rate'] / today:>9.1f}x {got['rate'] / base:>9.1f}x {share:>8.0%} "
-            f"{steps[name]:>12,.0f}"
+            f"{env_rate}"
         )
     for name in steps.keys() - rows.keys():
         dashes = " ".join(f"{'-':>{w}}" for w in (21, 12, 10, 10, 10, 9))
@@ -298,6 +358,16 @@ def _report(
         f"{best_name}; {cpu:,.0f} per CPU-second, the rate of an idle core); "
         f"{best / today:.1f}x DummyVecEnv(8) (target about 10x)"
     )
+    for setting in LEARNING_SETTINGS:
+        sb3, batched = (ppo.get(f"{setting}, {learner}") for learner in ("sb3", "batched"))
+        if sb3 is None or batched is None:
+            continue
+        met = "met" if batched["rate"] >= TARGET else "not met"
+        print(
+            f"{setting} (learns RBG, docs/rl.md): BatchedPPO {batched['rate']:,.0f} "
+            f"steps/s, SB3's loop {sb3['rate']:,.0f} ({batched['rate'] / sb3['rate']:.2f}x); "
+            f"target >= {TARGET:,}: {met}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -325,6 +395,11 @@ def main(argv: list[str] | None = None) -> int:
         "fewer action timings",
     )
     parser.add_argument("--no-actions", action="store_true", help="skip the seconds per action")
+    parser.add_argument(
+        "--no-settings",
+        action="store_true",
+        help="skip the rows of the RBG learning settings (SB3's loop and BatchedPPO)",
+    )
     parser.add_argument("--json", help="also write the figures here")
     args = parser.parse_args(argv)
     if min(args.vector_envs) < 1:
@@ -334,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
         args.env_steps = 8_192
     torch.set_num_threads(1)
     load_before = _load()
-    rows = _rows(args.vector_envs)
+    rows = _rows(args.vector_envs, settings=not args.no_settings)
     ppo, steps = _measure(rows, args)
     load_after = _load()
     print(

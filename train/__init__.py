@@ -15,6 +15,8 @@ In the shape of Stable-Baselines3:
   matches;
 * :mod:`train.training` — :func:`~train.training.train` (saves ``model.zip`` and
   ``config.json``) and its command line;
+* :mod:`train.batched_ppo` — :class:`~train.batched_ppo.BatchedPPO`, SB3's PPO run
+  on the compiled vector environment's arrays (``--learner batched``);
 * :mod:`train.flags` — the command-line flags (importable without SB3);
 * :mod:`train.train_controller` / :mod:`train.train_attacker` — the two single-agent
   scripts (``python -m train.train_controller ...`` = ``vformation train controller

@@ -30,7 +30,15 @@ import numpy as np
 
 import vformation_env
 from agents.sb3 import CONFIG_NAME, LEARNING_VIEW
-from train.flags import ALGOS, ATTACKER_IDS, BUDGET_ENDS, CONTROLLER_IDS, REWARDS, VEC_ENVS
+from train.flags import (
+    ALGOS,
+    ATTACKER_IDS,
+    BUDGET_ENDS,
+    CONTROLLER_IDS,
+    LEARNERS,
+    REWARDS,
+    VEC_ENVS,
+)
 from vformation_env.games import GameSpec
 
 __all__ = [
@@ -203,6 +211,13 @@ class TrainConfig:
         value is 0, and a critic that never sees ``t / T = 1`` only guesses it.
         ``"terminal"`` (default, :class:`~train.wrappers.BudgetEndIsTerminal`): no
         bootstrap; ``"bootstrap"``: SB3's (docs/rl.md measures both).
+    learner : {"sb3", "batched"}
+        Who runs PPO's loop. ``"sb3"`` (default): ``model.learn``. ``"batched"``:
+        :class:`train.batched_ppo.BatchedPPO`, the same PPO (policy, optimiser, update
+        rule, hyper-parameters) on the vector environment's arrays, without SB3's
+        per-environment bookkeeping; it needs ``algo="ppo"``, the vector path
+        (``vec_env`` ``"vector"``, or ``"auto"`` for an id with one) and
+        ``reward="env"``. ``docs/rl.md`` measures both.
     max_wall_time : float or None
         Stop learning after this many seconds of ``learn`` (the evaluations
         included), ``> 0``; the model is then saved and evaluated as at the end of any
@@ -230,6 +245,7 @@ class TrainConfig:
     reward_eps: float = 1e-4
     action_scale: float = 1.0
     budget_end: str = "terminal"
+    learner: str = "sb3"
     max_wall_time: float | None = None
     device: str = "cpu"
     torch_threads: int = 1
@@ -263,6 +279,17 @@ class TrainConfig:
             raise ValueError(f"reward_eps must be a number > 0, got {self.reward_eps!r}")
         if self.budget_end not in BUDGET_ENDS:
             raise ValueError(f"budget_end must be one of {BUDGET_ENDS}, got {self.budget_end!r}")
+        if self.learner not in LEARNERS:
+            raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
+        if self.learner == "batched":
+            kind = resolve_vec_env(self.env_id, self.vec_env)
+            if self.algo != "ppo" or kind != "vector" or self.reward != "env":
+                raise ValueError(
+                    "learner 'batched' runs PPO on the vector environment with the "
+                    f"environment's reward: it needs algo 'ppo' (got {self.algo!r}), "
+                    f"vec_env 'vector' or 'auto' on an id with a vector env (got "
+                    f"{self.vec_env!r} -> {kind!r}) and reward 'env' (got {self.reward!r})"
+                )
         limit = self.max_wall_time
         if limit is not None and (
             isinstance(limit, bool) or not isinstance(limit, int | float) or not limit > 0

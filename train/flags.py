@@ -17,6 +17,7 @@ from vformation.argtypes import nonnegative_int, positive_int
 __all__ = [
     "ALGOS",
     "ATTACKER_IDS",
+    "LEARNERS",
     "CONTROLLER_IDS",
     "REWARDS",
     "SELFPLAY_GAMES",
@@ -28,6 +29,8 @@ __all__ = [
 ALGOS = ("ppo", "sac")
 VEC_ENVS = ("auto", "dummy", "subproc", "sync", "vector")
 REWARDS = ("log_j", "env")
+#: Who runs PPO's loop (:class:`train.config.TrainConfig` ``learner``).
+LEARNERS = ("sb3", "batched")
 #: How the end of a game's budget reaches the learner (:class:`train.config.TrainConfig`).
 BUDGET_ENDS = ("terminal", "bootstrap")
 CONTROLLER_IDS = (
@@ -155,6 +158,14 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         default="terminal",
         help="the end of a game's budget as a terminal state (default: the game is "
         "decided there, nothing is bootstrapped) or SB3's bootstrap of a truncation",
+    )
+    parser.add_argument(
+        "--learner",
+        choices=LEARNERS,
+        default="sb3",
+        help="sb3 (default): SB3's learn loop; batched: the same PPO on the vector "
+        "environment's arrays (train.batched_ppo; PPO, --vec-env vector or auto, "
+        "--reward env), 1.5 to 2 times faster",
     )
     parser.add_argument(
         "--max-wall-time",

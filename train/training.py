@@ -35,10 +35,11 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from agents.sb3 import CONFIG_NAME
+from train.batched_ppo import BatchedPPO
 from train.callbacks import TqdmCallback, WallClockLimit, WinRateCallback
 from train.config import TrainConfig, model_config, refuse_saved, versions, write_config
 from train.flags import add_train_arguments
-from train.vec_env import env_role, make_env, make_vec_env
+from train.vec_env import GymnasiumVecEnv, env_role, make_env, make_vec_env, make_vector_env
 from train.wrappers import wrap_for_training
 
 __all__ = [
@@ -194,15 +195,23 @@ def train(
         role = env_role(eval_env)
         if role != config.role:  # the ids' sides are fixed; guard against a mismatch
             raise ValueError(f"{config.env_id} is a {role} environment")
-        venv, kind = make_vec_env(config.env_id, config.env_kwargs, config.n_envs, config.vec_env)
-        venv = wrap_for_training(
-            venv,
-            role,
-            reward=config.reward,
-            reward_eps=config.reward_eps,
-            action_scale=config.action_scale,
-            budget_end=config.budget_end,
-        )
+        batched = config.learner == "batched"
+        if batched:
+            # the SB3 model is built on an adapter it never steps: BatchedPPO steps gvec
+            gvec = make_vector_env(config.env_id, config.env_kwargs, config.n_envs)
+            venv, kind = GymnasiumVecEnv(gvec, info_keys=()), "vector"
+        else:
+            venv, kind = make_vec_env(
+                config.env_id, config.env_kwargs, config.n_envs, config.vec_env
+            )
+            venv = wrap_for_training(
+                venv,
+                role,
+                reward=config.reward,
+                reward_eps=config.reward_eps,
+                action_scale=config.action_scale,
+                budget_end=config.budget_end,
+            )
         venv.seed(config.seed)
         algo_kwargs = config.algo_kwargs(kind)
         model = make_model(
@@ -236,10 +245,24 @@ def train(
         if config.max_wall_time is not None:
             clock = WallClockLimit(config.max_wall_time)
             callbacks.append(clock)
-        if config.budget_end == "bootstrap":
+        if config.budget_end == "bootstrap" and not batched:
             callbacks.append(TimeoutBootstrap())  # last: it clears the flags it served
         start = time.perf_counter()
-        model.learn(config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval)
+        if batched:
+            learner = BatchedPPO(
+                model,
+                gvec,
+                action_scale=config.action_scale,
+                budget_end=config.budget_end,
+                seed=config.seed,
+            )
+            learner.learn(
+                config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval
+            )
+        else:
+            model.learn(
+                config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval
+            )
         wall = time.perf_counter() - start
         model.save(out / "model.zip")
         venv.close()
@@ -257,6 +280,7 @@ def train(
             action_scale=config.action_scale,
             reward=config.reward,
             budget_end=config.budget_end,
+            learner=config.learner,
             stopped_by_wall_clock=bool(clock is not None and clock.stopped),
             vec_env=kind,
             timesteps=int(model.num_timesteps),
@@ -297,6 +321,7 @@ def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
         reward_eps=args.reward_eps,
         action_scale=args.action_scale,
         budget_end=args.budget_end,
+        learner=args.learner,
         max_wall_time=args.max_wall_time,
         device=args.device,
         torch_threads=args.torch_threads,

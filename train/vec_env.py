@@ -47,6 +47,7 @@ __all__ = [
     "env_role",
     "make_env",
     "make_vec_env",
+    "make_vector_env",
 ]
 
 #: The info keys the ``"vector"`` kind of :func:`make_vec_env` copies into every
@@ -94,6 +95,27 @@ def _env_factory(env_id: str, env_kwargs: Mapping[str, Any]) -> Callable[[], gym
 def _autoreset_mode(venv: gym.vector.VectorEnv) -> AutoresetMode:
     mode = venv.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
     return AutoresetMode(mode) if isinstance(mode, str) else mode
+
+
+def make_vector_env(
+    env_id: str,
+    env_kwargs: Mapping[str, Any] | None = None,
+    n_envs: int = 1,
+    vector_kwargs: Mapping[str, Any] | None = None,
+) -> gym.vector.VectorEnv:
+    """The id's own vector environment of ``n_envs`` flocks on the learning view, in
+    ``AutoresetMode.SAME_STEP`` where it offers it (``gymnasium.make_vec`` with
+    ``vectorization_mode="vector_entry_point"``; options :data:`VECTOR_OPTIONS` under
+    ``vector_kwargs``). What the ``"vector"`` kind of :func:`make_vec_env` adapts, and
+    what :class:`train.batched_ppo.BatchedPPO` steps directly."""
+    kwargs = {**LEARNING_VIEW, **dict(env_kwargs or {})}
+    return gym.make_vec(
+        env_id,
+        num_envs=n_envs,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        **{**kwargs, **VECTOR_OPTIONS, **dict(vector_kwargs or {})},
+    )
 
 
 def make_vec_env(
@@ -154,13 +176,7 @@ def make_vec_env(
                 )
             kind = "dummy"
         else:
-            gvec = gym.make_vec(
-                env_id,
-                num_envs=n_envs,
-                vectorization_mode="vector_entry_point",
-                autoreset_mode=AutoresetMode.SAME_STEP,
-                **{**kwargs, **VECTOR_OPTIONS, **dict(vector_kwargs or {})},
-            )
+            gvec = make_vector_env(env_id, env_kwargs, n_envs, vector_kwargs)
             if _autoreset_mode(gvec) == AutoresetMode.NEXT_STEP:
                 gvec.close()
                 if vec_env == "vector":
