@@ -204,6 +204,41 @@ def test_reproduce_same_table_with_one_and_two_workers(capsys, tmp_path):
         assert a.runs(cid) == b.runs(cid)
 
 
+def test_interrupt_inside_a_compiled_kernel_exits_130(capsys, tmp_path, monkeypatch):
+    # numba raises a signal that arrived during a kernel as a SystemError caused by it
+    real = experiments.play_experiment
+    calls = []
+
+    def interrupted_in_a_kernel(config, game_index, master_seed):
+        if len(calls) == 3:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as err:
+                raise SystemError(
+                    "<built-in function> returned a result with an exception set"
+                ) from err
+        calls.append(game_index)
+        return real(config, game_index, master_seed)
+
+    monkeypatch.setattr(experiments, "play_experiment", interrupted_in_a_kernel)
+    db = tmp_path / "stopped.sqlite"
+    status, _, err = run(capsys, "reproduce", "table1", "--runs", "5", "--workers", "1",
+                         "--controller", "zero", "--db", db)  # fmt: skip
+    assert status == 130 and "interrupted" in err and "resume" in err
+    assert "Traceback" not in err and "SystemError" not in err
+    with Store(db) as store:
+        assert sum(len(store.runs(cid)) for cid in store.configs()) == 3
+
+    # any other SystemError is still a crash
+    def broken(config, game_index, master_seed):
+        raise SystemError("a real bug")
+
+    monkeypatch.setattr(experiments, "play_experiment", broken)
+    with pytest.raises(SystemError, match="a real bug"):
+        run(capsys, "reproduce", "table1", "--runs", "2", "--workers", "1",
+            "--controller", "zero", "--db", tmp_path / "other.sqlite")  # fmt: skip
+
+
 def test_reproduce_resumes_a_stopped_run(capsys, tmp_path, monkeypatch):
     args = ["reproduce", "table1", "--runs", "5", "--seed", "1", "--workers", "1",
             "--controller", "zero"]  # fmt: skip

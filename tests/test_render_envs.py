@@ -529,3 +529,44 @@ def test_plot_bad_input(capsys, tmp_path, store_path):
     assert status == 2 and "holds no games" in err
     status, _, _ = _run(capsys, "plot", "pie", "--out", tmp_path / "x.png")
     assert status == 2
+
+
+@pytest.mark.parametrize(
+    ("game", "options"),
+    [
+        ("energy", {}),
+        ("heading", {}),
+        ("collision", {"channel": "spoof"}),
+        ("collision", {"channel": "bird"}),
+    ],
+)
+def test_env_frames_show_the_games_figure_as_the_recorded_animations(monkeypatch, game, options):
+    from vformation_env.rendering import GameHud
+
+    infos = []
+
+    class Recording(rendering.FlockRenderer):
+        def draw(self, *args, **kwargs):
+            infos.append(dict(kwargs["info"]))
+            return super().draw(*args, **kwargs)
+
+    monkeypatch.setattr(rendering, "FlockRenderer", Recording)
+    env = vf.ControllerEnv(game, PushFirstBird(magnitude=0.3), render_mode="rgb_array", **options)
+    env.reset(seed=1)
+    states = [env.flock_state]
+    env.render()
+    for _ in range(30):
+        _, _, terminated, truncated, _ = env.step(np.zeros(14, np.float32))
+        env.render()
+        states.append(env.flock_state)
+        if terminated or truncated:
+            break
+    hud = GameHud(env.game_spec)
+    keys = None
+    for info, state in zip(infos, states, strict=True):
+        want = hud.update(state.pos, state.vel, state.alive, {"t": info["t"]})
+        keys = set(want) - {"t", "J", "vm", "cv", "ub"}
+        assert keys and keys <= set(info)
+        for key in keys:
+            assert info[key] == pytest.approx(want[key], abs=1e-9), (key, info["t"])
+    assert ("adversary" in keys) == (options.get("channel") == "bird")

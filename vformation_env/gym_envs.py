@@ -103,7 +103,11 @@ class FlockFrames:
     ----------
     render_mode : {None, "rgb_array", "human"}
     spec : GameSpec
-        Supplies the model constants (wings, cones, ``phi``) and the title.
+        Supplies the model constants (wings, cones, ``phi``) and the title. The frame's
+        heads-up line also shows the game's own figure as the engine keeps it
+        (:meth:`FlockBatch.game_figures`: steps out of V and energy, ``dheading``, the
+        closest pair), the figures :class:`~vformation_env.rendering.GameHud` gives the
+        recorded animations.
     """
 
     def __init__(self, render_mode: str | None, spec: GameSpec) -> None:
@@ -136,6 +140,7 @@ class FlockFrames:
         info: dict[str, Any] = {"t": t, "J": j_val, "vm": vm, "cv": cv, "ub": ub}
         if horizon is not None:
             info["horizon"] = int(horizon)
+        info.update(batch.game_figures(k))  # the energy, heading or collision figure
         info["title"] = self.title
         # spoofing: the offsets are drawn as ghost birds where seen, not as displacements
         moves = {"ghost": batch.seen_positions(k)} if batch.spoofs else {"disp": batch.disp[k]}

@@ -94,6 +94,34 @@ def _error(command: str | None, message: str) -> None:
     print(f"{where}: error: {' '.join(str(message).split())}", file=sys.stderr)
 
 
+def _interrupt_cause(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C (or SIGTERM, :class:`Terminated`) behind ``exc``, if any.
+
+    A signal that arrives while numba's compiled code runs is raised when the kernel
+    returns, and CPython then reports "returned a result with an exception set": a
+    ``SystemError`` whose cause is the ``KeyboardInterrupt``."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return cause
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return None
+
+
+def _interrupted(command: str, args: argparse.Namespace, exc: KeyboardInterrupt) -> int:
+    """Report an interrupted command; returns its exit status (130, or 128 + the
+    signal for SIGTERM)."""
+    db = getattr(args, "db", None)
+    kept = f"; the finished games are kept in {db}: run the same command to resume" if db else ""
+    if isinstance(exc, Terminated):
+        _error(command, f"terminated by SIGTERM{kept}")
+        return 128 + exc.signum
+    _error(command, f"interrupted{kept}")
+    return 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``vformation`` command line; returns the exit status.
 
@@ -120,16 +148,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             pass
         return 1
     except KeyboardInterrupt as exc:
-        db = getattr(args, "db", None)
-        kept = (
-            f"; the finished games are kept in {db}: run the same command to resume" if db else ""
-        )
-        if isinstance(exc, Terminated):
-            _error(command, f"terminated by SIGTERM{kept}")
-            return 128 + exc.signum
-        _error(command, f"interrupted{kept}")
-        return 130
+        return _interrupted(command, args, exc)
     except Exception as exc:
+        interrupt = _interrupt_cause(exc)
+        if interrupt is not None:  # Ctrl-C or SIGTERM that arrived inside a compiled kernel
+            return _interrupted(command, args, interrupt)
         if args.debug:
             raise
         from gymnasium.error import DependencyNotInstalled

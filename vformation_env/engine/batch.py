@@ -394,6 +394,31 @@ class FlockBatch:
             "outcome": _OUTCOME_NAMES[self.outcome_code],
         }
 
+    def game_figures(self, k: int) -> dict[str, Any]:
+        """Flock ``k``'s running figure of its game, as the engine keeps it, under the
+        keys :class:`~vformation_env.rendering.GameHud` gives the heads-up line: the
+        energy game's ``out_of_v`` and ``energy`` (with ``max_out_of_v`` and
+        ``max_energy``), the heading game's ``dheading`` (with ``theta_max``), the
+        collision game's ``mindist`` (with ``d_danger``), and ``adversary`` (1-based)
+        where one bird obeys the attacker; nothing for the other games."""
+        spec = self.spec
+        rule = spec.outcome_rule
+        out: dict[str, Any] = {}
+        if rule == "budget":
+            out.update(
+                out_of_v=int(self.ints[k, L.OUT_OF_V]),
+                max_out_of_v=spec.out_of_v_budget,
+                energy=float(self.floats[k, L.ENERGY]),
+                max_energy=spec.energy_budget,
+            )
+        elif rule == "heading":
+            out.update(dheading=float(self.floats[k, L.DHEADING]), theta_max=spec.heading_bound)
+        elif rule == "collision":
+            out.update(mindist=float(self.floats[k, L.MINDIST]), d_danger=spec.danger_distance)
+        if spec.adversary_index >= 0:
+            out["adversary"] = spec.adversary_index + 1
+        return out
+
     @property
     def terminated(self) -> NDArray[np.bool_]:
         """Whether each flock's last step ended its game by termination (a new array)."""

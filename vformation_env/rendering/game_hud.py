@@ -5,7 +5,10 @@
 energy so far against their budgets, the heading game's ``dheading`` against
 ``theta_max``, the collision game's closest pair against ``d_danger`` and the adversary
 bird. The figures are those of the game's trace (:mod:`vformation_env.trace`): counted
-from ``spec.counted_from``, ``dheading`` from the heading at the first state.
+from ``spec.counted_from``, ``dheading`` from the heading at the first state. The
+environments' ``render()`` shows the same figures read from the engine, which keeps
+them per flock (:meth:`~vformation_env.engine.FlockBatch.game_figures`); a test holds
+the two equal over whole episodes.
 """
 
 from __future__ import annotations
