@@ -240,3 +240,22 @@ def test_committed_batched_rbg_controller_wins_its_games() -> None:
     player = SB3Player(path / "model.zip", spec)
     records = [play_match(spec, player, None, seed=seed) for seed in range(5)]
     assert all(r.won for r in records), [r.final_J for r in records]
+
+
+def test_learning_is_reproducible_from_the_seed() -> None:
+    weights = []
+    for _ in range(2):
+        venv = make_vector_env(ENV_ID, KWARGS, 4)
+        model = PPO(
+            "MlpPolicy",
+            GymnasiumVecEnv(venv, info_keys=()),
+            n_steps=8,
+            batch_size=16,
+            n_epochs=2,
+            seed=7,
+            policy_kwargs={"net_arch": [8, 8]},
+        )
+        BatchedPPO(model, venv, action_scale=0.05, seed=7).learn(4 * 8 * 3, log_interval=0)
+        weights.append(_params(model))
+    for key, value in weights[0].items():
+        torch.testing.assert_close(weights[1][key], value, rtol=0, atol=0)

@@ -223,7 +223,8 @@ def test_env_frame_is_the_renderers_drawing_of_the_state():
     np.testing.assert_array_equal(env.render(), want)
 
 
-def test_attacker_env_passes_the_controllers_horizon_to_the_frame(monkeypatch):
+def _record_frame_infos(monkeypatch) -> list[dict]:
+    """The ``info`` of every frame the environments draw from now on, in order."""
     infos = []
 
     class Recording(rendering.FlockRenderer):
@@ -232,6 +233,11 @@ def test_attacker_env_passes_the_controllers_horizon_to_the_frame(monkeypatch):
             return super().draw(*args, **kwargs)
 
     monkeypatch.setattr(rendering, "FlockRenderer", Recording)
+    return infos
+
+
+def test_attacker_env_passes_the_controllers_horizon_to_the_frame(monkeypatch):
+    infos = _record_frame_infos(monkeypatch)
     env = vf.AttackerEnv("random_displacement", HorizonController(), render_mode="rgb_array")
     env.reset(seed=0)
     env.render()
@@ -543,14 +549,7 @@ def test_plot_bad_input(capsys, tmp_path, store_path):
 def test_env_frames_show_the_games_figure_as_the_recorded_animations(monkeypatch, game, options):
     from vformation_env.rendering import GameHud
 
-    infos = []
-
-    class Recording(rendering.FlockRenderer):
-        def draw(self, *args, **kwargs):
-            infos.append(dict(kwargs["info"]))
-            return super().draw(*args, **kwargs)
-
-    monkeypatch.setattr(rendering, "FlockRenderer", Recording)
+    infos = _record_frame_infos(monkeypatch)
     env = vf.ControllerEnv(game, PushFirstBird(magnitude=0.3), render_mode="rgb_array", **options)
     env.reset(seed=1)
     states = [env.flock_state]

@@ -248,21 +248,16 @@ def train(
         if config.budget_end == "bootstrap" and not batched:
             callbacks.append(TimeoutBootstrap())  # last: it clears the flags it served
         start = time.perf_counter()
+        learn = model.learn
         if batched:
-            learner = BatchedPPO(
+            learn = BatchedPPO(
                 model,
                 gvec,
                 action_scale=config.action_scale,
                 budget_end=config.budget_end,
                 seed=config.seed,
-            )
-            learner.learn(
-                config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval
-            )
-        else:
-            model.learn(
-                config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval
-            )
+            ).learn
+        learn(config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval)
         wall = time.perf_counter() - start
         model.save(out / "model.zip")
         venv.close()
