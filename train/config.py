@@ -283,12 +283,20 @@ class TrainConfig:
             raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
         if self.learner == "batched":
             kind = resolve_vec_env(self.env_id, self.vec_env)
-            if self.algo != "ppo" or kind != "vector" or self.reward != "env":
+            wrong = []
+            if self.algo != "ppo":
+                wrong.append(f"algo 'ppo' (got {self.algo!r})")
+            if kind != "vector":
+                wrong.append(
+                    f"the vector path, vec_env 'vector' or 'auto' on an id with a vector "
+                    f"env (got vec_env {self.vec_env!r} for {self.env_id}: {kind!r})"
+                )
+            if self.reward != "env":
+                wrong.append(f"reward 'env' (got {self.reward!r})")
+            if wrong:
                 raise ValueError(
                     "learner 'batched' runs PPO on the vector environment with the "
-                    f"environment's reward: it needs algo 'ppo' (got {self.algo!r}), "
-                    f"vec_env 'vector' or 'auto' on an id with a vector env (got "
-                    f"{self.vec_env!r} -> {kind!r}) and reward 'env' (got {self.reward!r})"
+                    "environment's reward; it needs " + "; ".join(wrong)
                 )
         limit = self.max_wall_time
         if limit is not None and (

@@ -165,7 +165,7 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         default="sb3",
         help="sb3 (default): SB3's learn loop; batched: the same PPO on the vector "
         "environment's arrays (train.batched_ppo; PPO, --vec-env vector or auto, "
-        "--reward env), 1.5 to 2 times faster",
+        "--reward env), 1.3 to 1.4 times faster (docs/rl.md)",
     )
     parser.add_argument(
         "--max-wall-time",
