@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -55,7 +56,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-import vformation_env  # noqa: F401
+import vformation_env
 from agents.neural import ARCHITECTURES, NeuralController, build_policy, save_policy
 from agents.sb3 import SB3Player
 from train.batched_ppo import BatchedPPO
@@ -436,6 +437,11 @@ def main(argv: list[str] | None = None) -> int:
                     )
     if args.json:
         data = {
+            "command": " ".join(
+                ["python -m benchmarks.rl", *(sys.argv[1:] if argv is None else argv)]
+            ),
+            "version": vformation_env.__version__,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
             "load_before": load_before,
             "load_after": load_after,
             "repeats": args.repeats,
