@@ -167,6 +167,9 @@ def test_refuses_what_it_does_not_run() -> None:
     learner = _learner()
     with pytest.raises(ValueError, match="SAME_STEP"):
         BatchedPPO(learner.model, make_vector_env_next_step())
+    for scale in (0.0, 1.5, "0.1", float("nan")):
+        with pytest.raises(ValueError, match="action_scale"):
+            BatchedPPO(learner.model, learner.venv, action_scale=scale)
     with pytest.raises(ValueError, match="budget_end"):
         BatchedPPO(learner.model, learner.venv, budget_end="never")
     with pytest.raises(ValueError, match="environments but the model"):

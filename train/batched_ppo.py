@@ -177,8 +177,12 @@ class BatchedPPO:
             raise ValueError(f"venv has {venv.num_envs} environments but the model {model.n_envs}")
         if budget_end not in ("terminal", "bootstrap"):
             raise ValueError(f"budget_end must be 'terminal' or 'bootstrap', got {budget_end!r}")
-        if not 0 < action_scale <= 1:
-            raise ValueError(f"action_scale must be in (0, 1], got {action_scale!r}")
+        if (
+            isinstance(action_scale, bool)
+            or not isinstance(action_scale, int | float)
+            or not 0 < action_scale <= 1
+        ):
+            raise ValueError(f"action_scale must be a number in (0, 1], got {action_scale!r}")
         self.model = model
         self.venv = venv
         self.action_scale = float(action_scale)
