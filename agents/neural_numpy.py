@@ -40,7 +40,9 @@ def _mlp(layers: Layers, x: NDArray[np.float32]) -> NDArray[np.float32]:
     for k, (w, b) in enumerate(layers):
         x = x @ w + b
         if k < len(layers) - 1:
-            x = x / (np.float32(1.0) + np.exp(-x))
+            # exp(-x) overflows to inf for x < -88 (float32); x / inf = -0 is SiLU's limit
+            with np.errstate(over="ignore"):
+                x = x / (np.float32(1.0) + np.exp(-x))
     return x
 
 

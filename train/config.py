@@ -218,6 +218,13 @@ class TrainConfig:
         per-environment bookkeeping; it needs ``algo="ppo"``, the vector path
         (``vec_env`` ``"vector"``, or ``"auto"`` for an id with one) and
         ``reward="env"``. ``docs/rl.md`` measures both.
+    init_from : str or None
+        A per-bird model directory (``vformation distill --arch per_bird``; the format of
+        ``docs/distill.md``) to fine-tune: the policy is then
+        :class:`agents.neural_sb3.PerBirdActorCriticPolicy` with that network as its
+        action mean (a controller id, ``algo="ppo"`` and ``action_scale=1`` only; the
+        network's output is already the normalized action). None (default): SB3's
+        ``MlpPolicy`` from scratch.
     max_wall_time : float or None
         Stop learning after this many seconds of ``learn`` (the evaluations
         included), ``> 0``; the model is then saved and evaluated as at the end of any
@@ -246,6 +253,7 @@ class TrainConfig:
     action_scale: float = 1.0
     budget_end: str = "terminal"
     learner: str = "sb3"
+    init_from: str | None = None
     max_wall_time: float | None = None
     device: str = "cpu"
     torch_threads: int = 1
@@ -297,6 +305,21 @@ class TrainConfig:
                 raise ValueError(
                     "learner 'batched' runs PPO on the vector environment with the "
                     "environment's reward; it needs " + "; ".join(wrong)
+                )
+        if self.init_from is not None:
+            wrong = []
+            if not isinstance(self.init_from, str) or not self.init_from:
+                wrong.append(f"a model directory path (got {self.init_from!r})")
+            if self.role != "controller":
+                wrong.append(f"a controller id (got {self.env_id})")
+            if self.algo != "ppo":
+                wrong.append(f"algo 'ppo' (got {self.algo!r})")
+            if self.action_scale != 1:
+                wrong.append(f"action_scale 1 (got {self.action_scale!r})")
+            if wrong:
+                raise ValueError(
+                    "init_from fine-tunes a distilled per-bird controller with PPO; it needs "
+                    + "; ".join(wrong)
                 )
         limit = self.max_wall_time
         if limit is not None and (

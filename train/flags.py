@@ -167,6 +167,17 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         "environment's arrays (train.batched_ppo; PPO, --vec-env vector or auto, "
         "--reward env), 1.3 to 1.4 times faster (docs/rl.md)",
     )
+    if role == "controller":
+        parser.add_argument(
+            "--init",
+            dest="init_from",
+            default=None,
+            metavar="DIR",
+            help="start PPO from a distilled per-bird model directory (vformation distill "
+            "--arch per_bird): the policy's action mean is that network, the critic a fresh "
+            "MLP; the fine-tuned network is also saved as DIR-format OUT/actor (nn:OUT/actor "
+            "plays it at any flock size). Use --action-scale 1",
+        )
     parser.add_argument(
         "--max-wall-time",
         type=float,

@@ -53,6 +53,9 @@ __all__ = [
     "train",
 ]
 
+#: Where a fine-tuned per-bird actor is saved in the output directory (``nn:OUT/actor``).
+ACTOR_NAME = "actor"
+
 #: The SB3 algorithm of each ``algo``.
 ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
@@ -65,12 +68,14 @@ def make_model(
     device: str = "cpu",
     verbose: int = 0,
     policy_kwargs: Mapping[str, Any] | None = None,
+    policy: str | type = "MlpPolicy",
     **algo_kwargs: Any,
 ) -> BaseAlgorithm:
-    """A fresh ``MlpPolicy`` model of ``algo`` on ``venv`` (``algo_kwargs``: the
-    algorithm's hyper-parameters, e.g. :meth:`TrainConfig.algo_kwargs`)."""
+    """A fresh model of ``algo`` on ``venv`` (``algo_kwargs``: the algorithm's
+    hyper-parameters, e.g. :meth:`TrainConfig.algo_kwargs`; ``policy``: SB3's
+    ``MlpPolicy`` unless told otherwise)."""
     return ALGO_CLASSES[algo](
-        "MlpPolicy",
+        policy,
         venv,
         seed=seed,
         device=device,
@@ -214,15 +219,32 @@ def train(
             )
         venv.seed(config.seed)
         algo_kwargs = config.algo_kwargs(kind)
+        policy_kwargs = dict(config.policy_kwargs)
+        policy: str | type = "MlpPolicy"
+        init_state = None
+        if config.init_from is not None:
+            from agents.neural_sb3 import PerBirdActorCriticPolicy, actor_spec
+
+            spec, init_state = actor_spec(config.init_from)
+            rho = float(eval_env.unwrapped.game_spec.flock.rho)
+            if spec["rho"] != rho:
+                raise ValueError(
+                    f"init_from: {config.init_from} was trained with rho = {spec['rho']}, "
+                    f"the environment has rho = {rho}"
+                )
+            policy, policy_kwargs["actor"] = PerBirdActorCriticPolicy, spec
         model = make_model(
             config.algo,
             venv,
             seed=config.seed,
             device=config.device,
             verbose=verbose,
-            policy_kwargs=config.policy_kwargs,
+            policy_kwargs=policy_kwargs,
+            policy=policy,
             **algo_kwargs,
         )
+        if init_state is not None:
+            model.policy.per_bird.load_state_dict(init_state)
         formats = ["csv"] + (["stdout"] if verbose else [])
         logger = configure(str(out), formats)
         if tensorboard is not None:
@@ -260,6 +282,20 @@ def train(
         learn(config.timesteps, callback=CallbackList(callbacks), log_interval=log_interval)
         wall = time.perf_counter() - start
         model.save(out / "model.zip")
+        actor_dir = None
+        if config.init_from is not None:
+            from agents.neural_sb3 import export_actor
+
+            actor_dir = ACTOR_NAME
+            export_actor(
+                model.policy,
+                out / ACTOR_NAME,
+                extra={
+                    "fine_tuned_from": str(config.init_from),
+                    "train": config.to_dict(),
+                    "timesteps": int(model.num_timesteps),
+                },
+            )
         venv.close()
         data = model_config(
             role,
@@ -276,6 +312,8 @@ def train(
             reward=config.reward,
             budget_end=config.budget_end,
             learner=config.learner,
+            init_from=config.init_from,
+            actor=actor_dir,
             stopped_by_wall_clock=bool(clock is not None and clock.stopped),
             vec_env=kind,
             timesteps=int(model.num_timesteps),
@@ -317,6 +355,7 @@ def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
         action_scale=args.action_scale,
         budget_end=args.budget_end,
         learner=args.learner,
+        init_from=getattr(args, "init_from", None),
         max_wall_time=args.max_wall_time,
         device=args.device,
         torch_threads=args.torch_threads,
