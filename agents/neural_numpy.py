@@ -145,6 +145,19 @@ class PolicyInference:
         return acc
 
     def _per_bird(self, pos, vel, alive, t_frac, attacking, rho) -> NDArray[np.float64]:
+        if alive.shape[0] and not alive.all() and (alive == alive[:1]).all():
+            # one flock (the player's case) or flocks alike: the removed birds take no
+            # part and get zero, so run on the birds in the flock only (B = 7 with one
+            # removed: 36 pairs instead of 49)
+            keep = np.flatnonzero(alive[0])
+            out = np.zeros_like(pos)
+            out[:, keep] = self._per_bird_all(
+                pos[:, keep], vel[:, keep], alive[:, keep], t_frac, attacking, rho
+            )
+            return out
+        return self._per_bird_all(pos, vel, alive, t_frac, attacking, rho)
+
+    def _per_bird_all(self, pos, vel, alive, t_frac, attacking, rho) -> NDArray[np.float64]:
         u, speed = _headings(vel)
         n, b = alive.shape
         ui = u[:, :, None, :]
