@@ -41,7 +41,7 @@ import sqlite3
 import threading
 import time
 import zlib
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -138,6 +138,20 @@ class LabelSet:
 
     def __len__(self) -> int:
         return int(self.pos.shape[0])
+
+    @staticmethod
+    def concat(sets: Sequence[LabelSet]) -> LabelSet:
+        """The states of ``sets`` one after the other (all of the same ``B``)."""
+        sizes = sorted({int(x.pos.shape[1]) for x in sets})
+        if len(sizes) != 1:
+            raise ValueError(f"label sets of different flock sizes B = {sizes} cannot be joined")
+        return LabelSet(
+            **{
+                k: np.concatenate([getattr(x, k) for x in sets])
+                for k in ("pos", "vel", "alive", "step", "phase", "max_steps", "acc")
+            },
+            source=[src for x in sets for src in x.source],
+        )
 
     def inputs(self) -> tuple[Any, ...]:
         """The policies' inputs (:func:`agents.neural.as_tensors`)."""
@@ -372,6 +386,35 @@ class LabelStore:
             sql += " AND source = ?"
             args += (source,)
         return int(self._conn.execute(sql, args).fetchone()[0])
+
+    def training_labels(self, dataset: str, keep_lost: bool = False) -> tuple[LabelSet, LabelSet]:
+        """``(all, expert)``: the labelled states of a dataset that its own distillation
+        trains on (the expert's won games, or all with ``keep_lost``, and every DAgger
+        round), and those of the expert alone.
+
+        Raises
+        ------
+        ValueError
+            If the store holds no labelled state of ``dataset``.
+        """
+        sources = [
+            src
+            for (src,) in self._conn.execute(
+                "SELECT DISTINCT source FROM labels WHERE dataset = ? AND acc IS NOT NULL "
+                "ORDER BY source",
+                (dataset,),
+            )
+        ]
+        if EXPERT_SOURCE not in sources:
+            known = [d for (d,) in self._conn.execute("SELECT dataset FROM datasets")]
+            raise ValueError(
+                f"dataset {dataset!r} has no expert labels in {self.path} (its datasets: {known})"
+            )
+        won = {g for g, (w, _, _) in self.games(dataset, EXPERT_SOURCE).items() if w or keep_lost}
+        games = {EXPERT_SOURCE: won}
+        rounds = [src for src in sources if src != EXPERT_SOURCE]
+        expert = self.load(dataset, [EXPERT_SOURCE], games)
+        return self.load(dataset, [EXPERT_SOURCE, *rounds], games), expert
 
     def load(
         self, dataset: str, sources: Iterable[str], games: Mapping[str, Iterable[int]] | None = None
@@ -804,6 +847,12 @@ class DistillOptions:
         Master seed of the games, the labels and the training, ``>= 0``.
     workers : int
         Labelling processes, ``>= 1``.
+    also : tuple of str
+        Other datasets of the same store (their 16-hex-digit ids, as the progress
+        lines and the model header name them) whose training labels
+        (:meth:`LabelStore.training_labels`) are added to every training: one network
+        for several games (the same ``B``). Their states are labelled by their own runs;
+        this run adds none to them.
     """
 
     arch: str = "per_bird"
@@ -819,9 +868,18 @@ class DistillOptions:
     lr: float = 1e-3
     seed: int = 0
     workers: int = 1
+    also: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from agents.neural import ARCHITECTURES
+
+        also = self.also
+        if isinstance(also, str) or not all(
+            isinstance(d, str) and len(d) == 16 and all(c in "0123456789abcdef" for c in d)
+            for d in also
+        ):
+            raise ValueError(f"also must be dataset ids (16 hex digits each), got {also!r}")
+        object.__setattr__(self, "also", tuple(also))
 
         if self.arch not in ARCHITECTURES:
             raise ValueError(f"arch must be one of {list(ARCHITECTURES)}, got {self.arch!r}")
@@ -945,11 +1003,17 @@ def distill(
     games = {EXPERT_SOURCE: chosen}
     sources = [EXPERT_SOURCE]
     rounds: list[dict[str, Any]] = []
+    others = []
+    for other in options.also:
+        if other == dataset:
+            raise ValueError(f"also: {other} is this run's own dataset")
+        others.append(store.training_labels(other, keep_lost=options.keep_lost_expert_games))
 
     def fit() -> tuple[Any, list[float]]:
-        data = store.load(dataset, sources, games)
-        bc = store.load(dataset, [EXPERT_SOURCE], games)
-        say(f"training {options.arch} on {len(data)} labels ({', '.join(sources)})")
+        data = LabelSet.concat([store.load(dataset, sources, games), *(a for a, _ in others)])
+        bc = LabelSet.concat([store.load(dataset, [EXPERT_SOURCE], games), *(e for _, e in others)])
+        also = f" and {len(others)} other dataset(s)" if others else ""
+        say(f"training {options.arch} on {len(data)} labels ({', '.join(sources)}{also})")
         policy = build_policy(options.arch, spec.flock.n_birds, options.hidden, options.centred)
         loss = train_policy(
             policy,
@@ -964,10 +1028,16 @@ def distill(
         )
         return policy, loss
 
-    policy, loss = fit()
+    # Each training starts afresh on the labels so far, so a training is needed only
+    # to play a round not yet stored (after a kill, the stored rounds are not replayed)
+    # and at the end.
+    policy, loss, trained_on = None, [], -1
     for k in range(1, options.dagger_rounds + 1):
         source = _dagger_source(options.arch, k)
         if not store.has_games(dataset, source):
+            if trained_on != k - 1:
+                policy, loss = fit()
+                trained_on = k - 1
             learner = _PolicyPlayer(policy, spec)
             played, states = _learner_round(
                 spec,
@@ -992,10 +1062,13 @@ def distill(
             }
         )
         sources.append(source)
+    if trained_on != options.dagger_rounds:
         policy, loss = fit()
     labels = {s: store.count(dataset, s) for s in sources}
     counts = store.label_counts(dataset, EXPERT_SOURCE)
     labels[EXPERT_SOURCE] = sum(counts.get(g, 0) for g in chosen)
+    for other, (data, _) in zip(options.also, others, strict=True):
+        labels[f"also:{other}"] = len(data)
     result = DistillResult(policy, dataset, labels, rounds, loss)
     if out is not None:
         extra = {

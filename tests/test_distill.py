@@ -479,3 +479,45 @@ def test_a_sigkilled_labelling_run_resumes_without_duplicates(tmp_path):
         assert set(before) <= set(chosen) | set(store.games(did, "expert"))
         assert store.count(did, "expert") >= stored + 20
     assert all(n == 1 for *_, n in rows(db))
+
+
+def test_also_trains_one_network_on_the_labels_of_another_game(tmp_path):
+    """``--also``: the labels of an RDG dataset join those of this RBG run; a resumed run
+    trains once (the stored DAgger round is not replayed)."""
+    db = tmp_path / "l.sqlite"
+    common = ["--labels", "12", "--epochs", "1", "--hidden", "8", "--db", str(db), "--json",
+              "--no-progress", "--expert", "zero", "--keep-lost-expert-games"]  # fmt: skip
+    rdg = ["distill", "--game", "rdg", "--M", "0.5", *common, "--dagger-rounds", "0"]
+    assert main([*rdg, "--out", str(tmp_path / "rdg")]) == 0
+    other = json.loads((tmp_path / "rdg" / "model.json").read_text())["training"]["dataset"]
+    with LabelStore(db) as store:
+        own, expert = store.training_labels(other, keep_lost=True)
+    assert len(own) == len(expert) >= 12
+    rbg = ["distill", "--game", "rbg", "--remove", "2", *common, "--dagger-rounds", "1",
+           "--dagger-games", "1", "--dagger-labels", "3", "--also", other]  # fmt: skip
+    assert main([*rbg, "--out", str(tmp_path / "joint")]) == 0
+    header = json.loads((tmp_path / "joint" / "model.json").read_text())
+    labels = header["training"]["labels"]
+    assert labels[f"also:{other}"] == len(own)
+    assert labels["expert"] >= 12 and labels["dagger:per_bird:1"] == 3
+    # refusals: a malformed id, an id the store does not hold, the run's own dataset
+    assert main([*rbg, "--also", "xyz", "--out", str(tmp_path / "a")]) == 2
+    assert main([*rbg[:-1], "0123456789abcdef", "--out", str(tmp_path / "b")]) == 2
+    assert main([*rbg[:-1], header["training"]["dataset"], "--out", str(tmp_path / "c")]) == 2
+
+
+def test_a_resumed_run_trains_only_once(tmp_path):
+    options = DistillOptions(labels=10, dagger_rounds=2, dagger_games=1, dagger_labels=2,
+                             epochs=1, hidden=8, keep_lost_expert_games=True)  # fmt: skip
+    lines: list[str] = []
+    with LabelStore(tmp_path / "l.sqlite") as store:
+        first = distill(constant_players, {"test": "resume"}, store, options, progress=lines.append)
+        trained_first = sum(m.startswith("training") for m in lines)
+        lines.clear()
+        again = distill(constant_players, {"test": "resume"}, store, options, progress=lines.append)
+    assert trained_first == 3  # before each round, and at the end
+    assert sum(m.startswith("training") for m in lines) == 1
+    assert first.labels == again.labels
+    for a, b in zip(first.policy.state_dict().values(), again.policy.state_dict().values(),
+                    strict=True):  # fmt: skip
+        torch.testing.assert_close(a, b)

@@ -176,3 +176,16 @@ def test_fine_tune_saves_a_model_and_an_actor_that_play_the_same_game(per_bird_d
     spec9 = make_game_spec("remove_birds", removed=(3,), flock=FlockConfig(n_birds=9))
     record = play_match(spec9, NeuralController(tmp_path / "actor", spec9), None, seed=0)
     assert np.isfinite(record.final_J)
+
+
+def test_committed_distilled_controller_wins_its_games():
+    """The committed ``distilled`` model (docs/distill.md, fine-tuned with PPO) through the
+    registry and the match loop: RBG with bird 3 removed, five seeded games."""
+    from vformation.registry import DISTILLED_MODEL, make_controller
+
+    header = json.loads((DISTILLED_MODEL / "model.json").read_text())
+    assert header["arch"] == "per_bird" and "fine_tuned_from" in header["training"]
+    spec = make_game_spec("rbg", removed=(3,))
+    player = make_controller("distilled", spec)
+    records = [play_match(spec, player, None, seed=seed) for seed in range(5)]
+    assert all(r.won for r in records), [r.final_J for r in records]

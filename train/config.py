@@ -218,6 +218,12 @@ class TrainConfig:
         per-environment bookkeeping; it needs ``algo="ppo"``, the vector path
         (``vec_env`` ``"vector"``, or ``"auto"`` for an id with one) and
         ``reward="env"``. ``docs/rl.md`` measures both.
+    mix : list of dict
+        More games in the same rollouts (``learner="batched"`` only): each entry
+        ``{"env_id": ..., "env_kwargs": {...}, "n_envs": N}`` adds ``N`` flocks of that
+        id's vector environment beside the ``n_envs`` of ``env_id``
+        (:class:`~vformation_env.mixed_vector_env.MixedVectorEnv`; the same flock size).
+        The evaluations play ``env_id``'s game. Default: none.
     init_from : str or None
         A per-bird model directory (``vformation distill --arch per_bird``; the format of
         ``docs/distill.md``) to fine-tune: the policy is then
@@ -253,6 +259,7 @@ class TrainConfig:
     action_scale: float = 1.0
     budget_end: str = "terminal"
     learner: str = "sb3"
+    mix: tuple[Mapping[str, Any], ...] = ()
     init_from: str | None = None
     max_wall_time: float | None = None
     device: str = "cpu"
@@ -306,6 +313,7 @@ class TrainConfig:
                     "learner 'batched' runs PPO on the vector environment with the "
                     "environment's reward; it needs " + "; ".join(wrong)
                 )
+        object.__setattr__(self, "mix", self._check_mix(self.mix))
         if self.init_from is not None:
             wrong = []
             if not isinstance(self.init_from, str) or not self.init_from:
@@ -347,6 +355,37 @@ class TrainConfig:
             self, "policy_kwargs", _json_mapping("policy_kwargs", self.policy_kwargs)
         )
 
+    def _check_mix(self, mix: Any) -> tuple[dict[str, Any], ...]:
+        if isinstance(mix, Mapping) or not isinstance(mix, list | tuple):
+            raise ValueError(f"mix must be a list of games, got {mix!r}")
+        if mix and self.learner != "batched":
+            raise ValueError("mix needs learner 'batched' (it steps the vector environments)")
+        out = []
+        for k, entry in enumerate(mix):
+            if not isinstance(entry, Mapping) or set(entry) - {"env_id", "env_kwargs", "n_envs"}:
+                raise ValueError(
+                    f"mix[{k}] must be a dict with the keys env_id, env_kwargs and n_envs, "
+                    f"got {entry!r}"
+                )
+            env_id = entry.get("env_id")
+            if env_id not in CONTROLLER_IDS or resolve_vec_env(env_id, "auto") != "vector":
+                raise ValueError(
+                    f"mix[{k}].env_id must be a controller id with a vector environment, "
+                    f"got {env_id!r}"
+                )
+            n = entry.get("n_envs")
+            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+                raise ValueError(f"mix[{k}].n_envs must be an integer >= 1, got {n!r}")
+            kwargs = _json_mapping(f"mix[{k}].env_kwargs", entry.get("env_kwargs", {}))
+            for key, value in LEARNING_VIEW.items():
+                if kwargs.setdefault(key, value) != value:
+                    raise ValueError(
+                        f"mix[{k}].env_kwargs {key}={kwargs[key]!r}: the models learn on the "
+                        f"learning view ({key}={value!r})"
+                    )
+            out.append({"env_id": env_id, "env_kwargs": kwargs, "n_envs": n})
+        return tuple(out)
+
     @property
     def role(self) -> str:
         """``"controller"`` or ``"attacker"``: the side the agent learns."""
@@ -369,6 +408,7 @@ class TrainConfig:
         out["env_kwargs"] = dict(self.env_kwargs)
         out["hyperparams"] = dict(self.hyperparams)
         out["policy_kwargs"] = dict(self.policy_kwargs)
+        out["mix"] = [dict(m) for m in self.mix]
         return out
 
     @classmethod

@@ -53,6 +53,16 @@ def _json_object(text: str) -> dict[str, Any]:
     return value
 
 
+def _json_list(text: str) -> list[Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON: {err}") from None
+    if not isinstance(value, list):
+        raise argparse.ArgumentTypeError("must be a JSON list, e.g. '[{\"env_id\": ...}]'")
+    return value
+
+
 def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
     """The flags of a single-agent training run for ``role`` (defaults per side)."""
     ids = CONTROLLER_IDS if role == "controller" else ATTACKER_IDS
@@ -168,6 +178,16 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         "--reward env), 1.3 to 1.4 times faster (docs/rl.md)",
     )
     if role == "controller":
+        parser.add_argument(
+            "--mix",
+            type=_json_list,
+            default=[],
+            metavar="JSON",
+            help="more games in the same rollouts (--learner batched): a JSON list of "
+            '{"env_id": ..., "env_kwargs": {...}, "n_envs": N}, e.g. '
+            '\'[{"env_id": "vformation/RandomDisplacement-v0", "env_kwargs": '
+            '{"M": 0.75}, "n_envs": 128}]\'; evaluations play --env\'s game',
+        )
         parser.add_argument(
             "--init",
             dest="init_from",

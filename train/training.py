@@ -41,6 +41,7 @@ from train.config import TrainConfig, model_config, refuse_saved, versions, writ
 from train.flags import add_train_arguments
 from train.vec_env import GymnasiumVecEnv, env_role, make_env, make_vec_env, make_vector_env
 from train.wrappers import wrap_for_training
+from vformation_env.mixed_vector_env import MixedVectorEnv
 
 __all__ = [
     "ALGO_CLASSES",
@@ -204,6 +205,14 @@ def train(
         if batched:
             # the SB3 model is built on an adapter it never steps: BatchedPPO steps gvec
             gvec = make_vector_env(config.env_id, config.env_kwargs, config.n_envs)
+            if config.mix:
+                gvec = MixedVectorEnv(
+                    [gvec]
+                    + [
+                        make_vector_env(m["env_id"], m["env_kwargs"], m["n_envs"])
+                        for m in config.mix
+                    ]
+                )
             venv, kind = GymnasiumVecEnv(gvec, info_keys=()), "vector"
         else:
             venv, kind = make_vec_env(
@@ -356,6 +365,7 @@ def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
         budget_end=args.budget_end,
         learner=args.learner,
         init_from=getattr(args, "init_from", None),
+        mix=tuple(getattr(args, "mix", ())),
         max_wall_time=args.max_wall_time,
         device=args.device,
         torch_threads=args.torch_threads,

@@ -74,6 +74,7 @@ def _distill(args: argparse.Namespace) -> int:
         lr=args.lr,
         seed=args.seed,
         workers=args.workers,
+        also=tuple(args.also),
     )
     config = exp.to_config()
     players = functools.partial(build_players, config)
@@ -167,6 +168,14 @@ def add_distill_command(subparsers: argparse._SubParsersAction) -> None:
         "--keep-lost-expert-games",
         action="store_true",
         help="train also on the states of the games the expert lost",
+    )
+    d.add_argument(
+        "--also",
+        action="append",
+        default=[],
+        metavar="DATASET",
+        help="train also on the labels of this dataset of the same store (its 16-digit id, "
+        "printed by its own run; repeatable): one network for several games of the same B",
     )
     d.add_argument("--workers", type=positive_int, default=1, help="labelling processes (1)")
     d.add_argument("--seed", type=nonnegative_int, default=0, help="master seed (0)")
