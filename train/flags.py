@@ -43,24 +43,22 @@ ATTACKER_IDS = ("vformation/AttackAMPC-v0",)
 SELFPLAY_GAMES = ("random_displacement", "ampc_attack")
 
 
-def _json_object(text: str) -> dict[str, Any]:
+def _json_of(text: str, kind: type, what: str) -> Any:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as err:
         raise argparse.ArgumentTypeError(f"not JSON: {err}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError("must be a JSON object, e.g. '{\"M\": 1.0}'")
+    if not isinstance(value, kind):
+        raise argparse.ArgumentTypeError(f"must be {what}")
     return value
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    return _json_of(text, dict, "a JSON object, e.g. '{\"M\": 1.0}'")
 
 
 def _json_list(text: str) -> list[Any]:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not JSON: {err}") from None
-    if not isinstance(value, list):
-        raise argparse.ArgumentTypeError("must be a JSON list, e.g. '[{\"env_id\": ...}]'")
-    return value
+    return _json_of(text, list, "a JSON list, e.g. '[{\"env_id\": ...}]'")
 
 
 def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
