@@ -641,6 +641,7 @@ def label_expert_games(
     progress: Progress | None = None,
     max_games: int = 100_000,
     keep_lost: bool = False,
+    no_win_limit: int = 50,
 ) -> list[int]:
     """Behaviour-cloning labels: the expert's own games until games ``0 .. k`` hold
     ``labels`` labels; each game committed as it finishes.
@@ -656,12 +657,18 @@ def label_expert_games(
     Raises
     ------
     ValueError
-        If ``max_games`` games do not give ``labels`` labels.
+        If ``max_games`` games do not give ``labels`` labels, or if, without
+        ``keep_lost``, the expert won none of its first ``no_win_limit`` games (it would
+        otherwise play on for ever: only won games give labels). The games played are
+        kept in the store.
     """
     report = _Reporter(progress)
 
     def usable(done: Mapping[int, tuple], counts: Mapping[int, int]) -> dict[int, int]:
         return {g: n for g, n in counts.items() if keep_lost or done.get(g, (False,))[0]}
+
+    def hopeless(done: Mapping[int, tuple]) -> bool:
+        return not keep_lost and len(done) >= no_win_limit and not any(w for w, *_ in done.values())
 
     while True:
         done = store.games(dataset, EXPERT_SOURCE)
@@ -672,6 +679,12 @@ def label_expert_games(
             n = sum(counts.get(g, 0) for g in chosen)
             report(f"expert labels {n}/{labels} from {len(chosen)} games (stored)", force=True)
             return chosen
+        if hopeless(done):
+            raise ValueError(
+                f"the expert won none of its {len(done)} games, and only won games give "
+                "labels: use an expert that wins this game, or keep the lost games "
+                "(--keep-lost-expert-games)"
+            )
         # Play the missing games in index order; stop once the prefix is long enough.
         stored = sum(usable(done, counts).values())
         mean = max(1.0, stored / max(1, len(done)))
@@ -696,7 +709,7 @@ def label_expert_games(
                 counts[g] = len(out["states"])
                 n = sum(usable(done, counts).values())
                 report(f"expert labels {n}/{labels} ({len(done)} games)")
-                if _prefix(usable(done, counts), done, labels) is not None:
+                if _prefix(usable(done, counts), done, labels) is not None or hopeless(done):
                     break
         finally:
             run.close()

@@ -521,3 +521,14 @@ def test_a_resumed_run_trains_only_once(tmp_path):
     for a, b in zip(first.policy.state_dict().values(), again.policy.state_dict().values(),
                     strict=True):  # fmt: skip
         torch.testing.assert_close(a, b)
+
+
+def test_an_expert_that_never_wins_is_refused_not_played_for_ever(tmp_path):
+    with LabelStore(tmp_path / "l.sqlite") as store:
+        did = store.register({"test": "loser"})
+        with pytest.raises(ValueError, match="won none of its 12 games.*--keep-lost-expert-games"):
+            label_expert_games(store, did, constant_players, 30, seed=0, no_win_limit=12)
+        assert len(store.games(did, "expert")) == 12  # the games played are kept
+        # keeping the lost games, the same expert gives its labels
+        chosen = label_expert_games(store, did, constant_players, 30, seed=0, keep_lost=True)
+        assert chosen and sum(store.label_counts(did, "expert")[g] for g in chosen) >= 30
