@@ -73,6 +73,14 @@ def test_config_checks_the_mix():
         TrainConfig(**base, mix=[{"env_id": RDG[0], "n_envs": 0}])
     with pytest.raises(ValueError, match=r"mix\[0\] must be a dict"):
         TrainConfig(**base, mix=[{"env_id": RDG[0], "n_envs": 2, "seed": 1}])
+    with pytest.raises(ValueError, match=r"mix\[0\].env_kwargs obs_mode='full'"):
+        TrainConfig(
+            **base, mix=[{"env_id": RDG[0], "env_kwargs": {"obs_mode": "full"}, "n_envs": 2}]
+        )
+    with pytest.raises(ValueError, match=r"mix\[0\].env_kwargs must not set render_mode"):
+        TrainConfig(
+            **base, mix=[{"env_id": RDG[0], "env_kwargs": {"render_mode": "human"}, "n_envs": 2}]
+        )
     with pytest.raises(ValueError, match="list of games"):
         TrainConfig(**base, mix={"env_id": RDG[0]})
 

@@ -153,6 +153,22 @@ def _json_mapping(name: str, value: Any) -> dict[str, Any]:
     return out
 
 
+def _learning_env_kwargs(name: str, value: Any) -> dict[str, Any]:
+    """``value`` as JSON ``gymnasium.make`` keywords on the learning view
+    (:data:`agents.sb3.LEARNING_VIEW`, filled in; another view is an error), without a
+    ``render_mode``."""
+    kwargs = _json_mapping(name, value)
+    for key, view in LEARNING_VIEW.items():
+        if kwargs.setdefault(key, view) != view:
+            raise ValueError(
+                f"{name} {key}={kwargs[key]!r}: the models learn on the learning view "
+                f"({key}={view!r})"
+            )
+    if "render_mode" in kwargs:
+        raise ValueError(f"{name} must not set render_mode")
+    return kwargs
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run.
@@ -339,17 +355,7 @@ class TrainConfig:
         scale = self.action_scale
         if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale <= 1:
             raise ValueError(f"action_scale must be in (0, 1], got {scale!r}")
-        env_kwargs = _json_mapping("env_kwargs", self.env_kwargs)
-        for key, value in LEARNING_VIEW.items():
-            if env_kwargs.get(key, value) != value:
-                raise ValueError(
-                    f"env_kwargs {key}={env_kwargs[key]!r}: the models learn on the "
-                    f"learning view ({key}={value!r})"
-                )
-            env_kwargs[key] = value
-        if "render_mode" in env_kwargs:
-            raise ValueError("env_kwargs must not set render_mode")
-        object.__setattr__(self, "env_kwargs", env_kwargs)
+        object.__setattr__(self, "env_kwargs", _learning_env_kwargs("env_kwargs", self.env_kwargs))
         object.__setattr__(self, "hyperparams", _json_mapping("hyperparams", self.hyperparams))
         object.__setattr__(
             self, "policy_kwargs", _json_mapping("policy_kwargs", self.policy_kwargs)
@@ -376,13 +382,7 @@ class TrainConfig:
             n = entry.get("n_envs")
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
                 raise ValueError(f"mix[{k}].n_envs must be an integer >= 1, got {n!r}")
-            kwargs = _json_mapping(f"mix[{k}].env_kwargs", entry.get("env_kwargs", {}))
-            for key, value in LEARNING_VIEW.items():
-                if kwargs.setdefault(key, value) != value:
-                    raise ValueError(
-                        f"mix[{k}].env_kwargs {key}={kwargs[key]!r}: the models learn on the "
-                        f"learning view ({key}={value!r})"
-                    )
+            kwargs = _learning_env_kwargs(f"mix[{k}].env_kwargs", entry.get("env_kwargs", {}))
             out.append({"env_id": env_id, "env_kwargs": kwargs, "n_envs": n})
         return tuple(out)
 
