@@ -557,6 +557,10 @@ def act_policy(
     return np.array(acc, dtype=np.float64)
 
 
+#: :meth:`NeuralController.act_batch` runs torch from this many flocks on, NumPy below.
+TORCH_BATCH = 64
+
+
 class NeuralController(ScriptedPlayer):
     """A saved neural policy playing the controller through the policy API.
 
@@ -622,6 +626,49 @@ class NeuralController(ScriptedPlayer):
     def act(self, observation: Observation) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Accelerations ``(B, 2)`` for a full observation, and ``{"horizon": 0}``."""
         return act_policy(self.inference, observation, self.spec), {"horizon": 0}
+
+    def act_batch(self, observation: Mapping[str, Any]) -> NDArray[np.float64]:
+        """Accelerations ``(K, B, 2)`` for ``K`` flocks at once: what :meth:`act` gives
+        each, in one NumPy pass (a batched controller of
+        :class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`).
+
+        Parameters
+        ----------
+        observation : dict
+            Batched full observations: ``pos``, ``vel`` ``(K, B, 2)``, ``alive``
+            ``(K, B)``, ``step`` and ``phase`` ``(K,)``.
+        """
+        pos = np.asarray(observation["pos"], dtype=np.float64)
+        vel = np.asarray(observation["vel"], dtype=np.float64)
+        alive = np.asarray(observation["alive"]).astype(bool)
+        step = np.asarray(observation["step"], dtype=np.float64).reshape(-1)
+        phase = np.asarray(observation["phase"]).reshape(-1)
+        k = pos.shape[0] if pos.ndim == 3 else -1
+        if (
+            pos.ndim != 3
+            or pos.shape[2] != 2
+            or vel.shape != pos.shape
+            or alive.shape != pos.shape[:2]
+            or step.shape != (k,)
+            or phase.shape != (k,)
+        ):
+            raise ValueError(
+                "a batched observation needs pos, vel (K, B, 2), alive (K, B) and step, "
+                f"phase (K,); got pos {pos.shape}, vel {vel.shape}, alive {alive.shape}, "
+                f"step {step.shape}, phase {phase.shape}"
+            )
+        inputs = (pos, vel, alive, step / self.spec.max_steps, (phase == PHASE_ATTACK) * 1.0)
+        rho = float(self.spec.flock.rho)
+        if k >= TORCH_BATCH:
+            # large batches: torch's kernels beat NumPy's (2.5 times at K = 1024, B = 7,
+            # one thread), where for one flock its per-operation overhead dominates
+            with torch.inference_mode():
+                acc = self.policy(*as_tensors(*inputs), rho=rho).numpy()
+        else:
+            acc = self.inference(*inputs, rho)
+        acc = np.array(acc, dtype=np.float64)
+        acc[phase == PHASE_REMOVE] = 0.0
+        return acc
 
     def __repr__(self) -> str:
         return f"NeuralController({str(self.path)!r}, arch={self.policy.arch!r})"

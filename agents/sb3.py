@@ -50,9 +50,11 @@ from vformation_env.spaces import (
     POS_SCALE,
     VEL_SCALE,
     decode_accelerations,
+    decode_accelerations_batch,
     decode_displacements,
     relative_observation_size,
     relative_view_kernel,
+    relative_views_kernel,
 )
 
 __all__ = [
@@ -488,6 +490,57 @@ class SB3Player:
     def act(self, observation: Observation) -> tuple[NDArray[Any], dict[str, Any]]:
         """The player's action for a full observation, and ``{"horizon": 0}``."""
         return self._act(observation, self.deterministic), {"horizon": 0}
+
+    def act_batch(self, observation: Mapping[str, Any]) -> NDArray[np.float64]:
+        """Accelerations ``(K, B, 2)`` of a deterministic controller for ``K`` flocks in
+        one policy call: what :meth:`act` gives each (a batched controller of
+        :class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`).
+
+        Parameters
+        ----------
+        observation : dict
+            Batched full observations: ``pos``, ``vel`` ``(K, B, 2)``, ``alive``
+            ``(K, B)``, ``step`` and ``phase`` ``(K,)``.
+
+        Raises
+        ------
+        ValueError
+            Not a deterministic controller (a sampling policy would need a generator per
+            flock), or observations of the wrong shapes.
+        """
+        if self.role != "controller" or not self.deterministic:
+            raise ValueError(
+                "act_batch plays a deterministic controller (role='controller', "
+                f"deterministic=True); this player is a {self.role} with "
+                f"deterministic={self.deterministic}"
+            )
+        pos = np.ascontiguousarray(observation["pos"], dtype=np.float64)
+        vel = np.ascontiguousarray(observation["vel"], dtype=np.float64)
+        alive = np.ascontiguousarray(observation["alive"], dtype=bool)
+        step = np.asarray(observation["step"], dtype=np.float64).reshape(-1)
+        phase = np.ascontiguousarray(observation["phase"], dtype=np.int64).reshape(-1)
+        k, b = pos.shape[:2] if pos.ndim == 3 else (-1, -1)
+        if (
+            pos.shape != (k, self.n_birds, 2)
+            or vel.shape != pos.shape
+            or alive.shape != (k, b)
+            or step.shape != (k,)
+            or phase.shape != (k,)
+        ):
+            raise ValueError(
+                f"a batched observation of {self.n_birds} birds needs pos, vel (K, "
+                f"{self.n_birds}, 2), alive (K, {self.n_birds}) and step, phase (K,); got "
+                f"pos {pos.shape}, vel {vel.shape}, alive {alive.shape}, step {step.shape}, "
+                f"phase {phase.shape}"
+            )
+        views = np.empty((k, relative_observation_size(b)), dtype=np.float32)
+        frames = np.empty((k, 2))
+        relative_views_kernel(pos, vel, alive, step / self._max_steps, phase, views, frames)
+        action, _ = self.model.predict(views, deterministic=True)
+        u = np.ascontiguousarray((action * self.action_scale).astype(np.float64).reshape(k, b, 2))
+        acc = np.empty_like(u)
+        decode_accelerations_batch(u, vel, alive, frames, float(self._rho), acc)
+        return acc
 
     def predict(
         self,

@@ -36,6 +36,11 @@ before and after):
   freshly initialised per-bird and flat policies) against the AMPC and MPC
   controllers, on the RBG (bird 2) start state and on an RDG attack step. Target for
   the distilled controller: at most 1 ms a decision on one core.
+* The attacker's side (``--no-attacker`` skips it): environment steps/s of the
+  :class:`~vformation_env.attacker_vector_env.AttackerVectorEnv` of
+  ``vformation/AttackAMPC-v0`` (M = 1.0, random actions, 256 flocks) against the
+  committed ``distilled`` controller and against the first saved PPO controller, beside
+  the bare controller-side ``FlockVectorEnv`` of 256 flocks measured in the same run.
 """
 
 from __future__ import annotations
@@ -58,7 +63,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import vformation_env
 from agents.neural import ARCHITECTURES, NeuralController, build_policy, save_policy
-from agents.sb3 import SB3Player
+from agents.sb3 import LEARNING_VIEW, SB3Player
 from train.batched_ppo import BatchedPPO
 from train.config import TrainConfig, algo_defaults
 from train.training import TimeoutBootstrap, make_model, train
@@ -234,6 +239,33 @@ def _raw_vector_rate(n_envs: int, steps: int) -> float:
     return steps * n_envs / (time.perf_counter() - start)
 
 
+def _attacker_rates(tmp: Path, steps: int) -> dict[str, float]:
+    """Env steps/s of the attacker's vector env against batched controllers, and the
+    bare controller-side vector env beside them (256 flocks each)."""
+    from vformation.envs import make_attacker_vector_env
+
+    n_envs = 256
+    rounds = max(1, steps // n_envs)
+    out = {"controller side (FlockVectorEnv, no opponent)": _raw_vector_rate(n_envs, rounds)}
+    opponents = {"vs distilled (per-bird network)": "distilled"}
+    opponents["vs PPO MlpPolicy (sb3:)"] = f"sb3:{_model_path(tmp)}"
+    rng = np.random.default_rng(0)
+    for name, opponent in opponents.items():
+        venv = make_attacker_vector_env(
+            "vformation/AttackAMPC-v0", n_envs, opponent=opponent, M=1.0, parallel=False,
+            autoreset_mode=AutoresetMode.SAME_STEP, **LEARNING_VIEW,
+        )  # fmt: skip
+        venv.reset(seed=0)
+        actions = rng.uniform(-1, 1, (n_envs, 14)).astype(np.float32)
+        venv.step(actions)
+        start = time.perf_counter()
+        for _ in range(rounds):
+            venv.step(actions)
+        out[name] = rounds * n_envs / (time.perf_counter() - start)
+        venv.close()
+    return out
+
+
 def _model_path(tmp: Path) -> Path:
     found = sorted(Path("results/rl").glob("*/model.zip"))
     for path in found:
@@ -401,6 +433,9 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="skip the rows of the RBG learning settings (SB3's loop and BatchedPPO)",
     )
+    parser.add_argument(
+        "--no-attacker", action="store_true", help="skip the attacker's vector env rates"
+    )
     parser.add_argument("--json", help="also write the figures here")
     args = parser.parse_args(argv)
     if min(args.vector_envs) < 1:
@@ -435,6 +470,14 @@ def main(argv: list[str] | None = None) -> int:
                         f"    {name}: AMPC/distilled = {row['ampc (default)'] / seconds:.0f}x; "
                         f"target <= 1 ms a decision: {met}"
                     )
+    attacker: dict[str, float] = {}
+    if not args.no_attacker:
+        with tempfile.TemporaryDirectory() as tmp:
+            attacker = _attacker_rates(Path(tmp), args.env_steps)
+        base = attacker["controller side (FlockVectorEnv, no opponent)"]
+        print("\nattacker's side, vformation/AttackAMPC-v0, 256 flocks: env steps/s")
+        for name, rate in attacker.items():
+            print(f"  {name}: {rate:,.0f} ({rate / base:.0%} of the controller side)")
     if args.json:
         data = {
             "command": " ".join(
@@ -452,6 +495,7 @@ def main(argv: list[str] | None = None) -> int:
             "ratio_to_pendulum": {k: v["rate"] / ppo[PENDULUM]["rate"] for k, v in ppo.items()},
             "env_steps_per_second": steps,
             "seconds_per_action": costs,
+            "attacker_env_steps_per_second": attacker,
             "model": model,
         }
         Path(args.json).write_text(json.dumps(data, indent=2) + "\n")

@@ -740,9 +740,14 @@ VECTOR_IDS = [i for i, (_, vector) in sorted(ENV_IDS.items()) if vector is not N
 
 @pytest.mark.parametrize("env_id", VECTOR_IDS)
 def test_make_vec_uses_the_vector_entry_point(env_id):
-    words = ("Displacement", "Energy", "Heading", "Collision")
+    words = ("Displacement", "Energy", "Heading", "Collision", "AMPC")
     displaces = any(word in env_id for word in words)
     budget = {"attack_steps": 3, "recovery_steps": 2} if displaces else {"m": 5}
+    if env_id.startswith("vformation/Attack"):  # the attacker's side: a batched controller,
+        budget["opponent"] = "distilled"  # which never reaches this V: games to the budget
+        budget["phi"] = 1e-12
+        if "Collision" in env_id:  # spoofed views leave the flock an ideal V (J = 0)
+            budget["channel"] = "bird"
     if "Heading" in env_id:  # random actions turn the flock: keep every game to its budget
         budget["theta_max"] = 179.0
     if "Collision" in env_id:  # ... or bring birds close

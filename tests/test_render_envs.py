@@ -126,7 +126,9 @@ def test_gymnasium_check_env_with_render_modes(env_id):
 
 @pytest.mark.parametrize("env_id", VECTOR_IDS)
 def test_vector_env_renders_one_frame_per_flock(env_id):
-    venv = gym.make_vec(env_id, num_envs=3, render_mode="rgb_array")
+    # the attacker ids' vector envs play a batched controller
+    extra = {"opponent": "distilled"} if env_id.startswith("vformation/Attack") else {}
+    venv = gym.make_vec(env_id, num_envs=3, render_mode="rgb_array", **extra)
     with pytest.raises(RuntimeError, match="reset"):
         venv.render()
     venv.reset(seed=1)

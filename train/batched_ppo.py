@@ -185,6 +185,8 @@ class BatchedPPO:
             raise ValueError(f"action_scale must be a number in (0, 1], got {action_scale!r}")
         self.model = model
         self.venv = venv
+        #: The side the learner plays: its wins are the episodes this side won.
+        self.role = getattr(venv, "agent_side", None) or "controller"
         self.action_scale = float(action_scale)
         self.budget_end = budget_end
         self.seed = seed
@@ -313,7 +315,7 @@ class BatchedPPO:
         """Book the episodes that ended in this step; returns their outcomes."""
         outcomes = np.asarray(infos["final_info"]["outcome"])[finished].tolist()
         self.episodes += len(outcomes)
-        self.wins += sum(o == "controller" for o in outcomes)
+        self.wins += sum(o == self.role for o in outcomes)
         self._recent_returns.extend(self._returns[finished].tolist())
         self._recent_lengths.extend(self._lengths[finished].tolist())
         self._returns[finished] = 0.0

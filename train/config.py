@@ -39,6 +39,7 @@ from train.flags import (
     REWARDS,
     VEC_ENVS,
 )
+from vformation.envs import has_vector_env
 from vformation_env.games import GameSpec
 
 __all__ = [
@@ -72,14 +73,17 @@ VECTOR_PPO_BATCH = 4_096
 VECTOR_PPO_EPOCHS = 4
 
 
-def resolve_vec_env(env_id: str, vec_env: str) -> str:
+def resolve_vec_env(env_id: str, vec_env: str, env_kwargs: Mapping[str, Any] | None = None) -> str:
     """The kind :func:`train.vec_env.make_vec_env` uses for ``vec_env``: ``"auto"`` is
-    ``"vector"`` for an id with a vector entry point, else ``"dummy"``."""
+    ``"vector"`` for an id whose vector environment plays with ``env_kwargs``
+    (:func:`vformation.envs.has_vector_env`: an attacker id needs a batched
+    controller as its opponent), else ``"dummy"``."""
     if vec_env not in VEC_ENVS:
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
     if vec_env != "auto":
         return vec_env
-    return "vector" if gym.spec(env_id).vector_entry_point is not None else "dummy"
+    gym.spec(env_id)  # an unknown id is refused by Gymnasium's own error
+    return "vector" if has_vector_env(env_id, env_kwargs) else "dummy"
 
 
 def default_n_envs(role: str, vec_env: str, algo: str = "ppo") -> int:
@@ -291,7 +295,7 @@ class TrainConfig:
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.n_envs is None:
-            kind = resolve_vec_env(self.env_id, self.vec_env)
+            kind = resolve_vec_env(self.env_id, self.vec_env, self.env_kwargs)
             object.__setattr__(self, "n_envs", default_n_envs(self.role, kind, self.algo))
         for name, low in (
             ("timesteps", 1),
@@ -313,7 +317,7 @@ class TrainConfig:
         if self.learner not in LEARNERS:
             raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
         if self.learner == "batched":
-            kind = resolve_vec_env(self.env_id, self.vec_env)
+            kind = resolve_vec_env(self.env_id, self.vec_env, self.env_kwargs)
             wrong = []
             if self.algo != "ppo":
                 wrong.append(f"algo 'ppo' (got {self.algo!r})")
@@ -374,15 +378,18 @@ class TrainConfig:
                     f"got {entry!r}"
                 )
             env_id = entry.get("env_id")
-            if env_id not in CONTROLLER_IDS or resolve_vec_env(env_id, "auto") != "vector":
+            ids = ATTACKER_IDS if self.role == "attacker" else CONTROLLER_IDS
+            raw_kwargs = entry.get("env_kwargs", {})
+            if env_id not in ids or resolve_vec_env(env_id, "auto", raw_kwargs) != "vector":
                 raise ValueError(
-                    f"mix[{k}].env_id must be a controller id with a vector environment, "
-                    f"got {env_id!r}"
+                    f"mix[{k}].env_id must be {'an' if self.role == 'attacker' else 'a'} "
+                    f"{self.role} id with a vector environment (an attacker id: with a "
+                    f"batched opponent in its env_kwargs), got {env_id!r}"
                 )
             n = entry.get("n_envs")
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
                 raise ValueError(f"mix[{k}].n_envs must be an integer >= 1, got {n!r}")
-            kwargs = _learning_env_kwargs(f"mix[{k}].env_kwargs", entry.get("env_kwargs", {}))
+            kwargs = _learning_env_kwargs(f"mix[{k}].env_kwargs", raw_kwargs)
             out.append({"env_id": env_id, "env_kwargs": kwargs, "n_envs": n})
         return tuple(out)
 
@@ -394,7 +401,7 @@ class TrainConfig:
     @property
     def resolved_vec_env(self) -> str:
         """The kind of vector env :attr:`vec_env` stands for (:func:`resolve_vec_env`)."""
-        return resolve_vec_env(self.env_id, self.vec_env)
+        return resolve_vec_env(self.env_id, self.vec_env, self.env_kwargs)
 
     def algo_kwargs(self, vec_env: str | None = None) -> dict[str, Any]:
         """The algorithm's keyword arguments: :func:`algo_defaults` (for ``vec_env``,

@@ -103,11 +103,16 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
     parser.add_argument(
         "--vec-env",
         choices=VEC_ENVS,
-        default="auto" if role == "controller" else "subproc",
+        default="auto" if role == "controller" else None,
         help="dummy, subproc (one process each), sync (Gymnasium SyncVectorEnv), vector "
         "(the id's own vector env: all flocks in one compiled call, with its own PPO "
         "preset), auto (vector for the ids that have one, else dummy); default "
-        + ("auto" if role == "controller" else "subproc"),
+        + (
+            "auto"
+            if role == "controller"
+            else "vector against a batched controller (--opponent distilled or nn:PATH), "
+            "else subproc (a planning controller runs in a process per environment)"
+        ),
     )
     parser.add_argument(
         "--hyperparams",
@@ -175,17 +180,23 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
         "environment's arrays (train.batched_ppo; PPO, --vec-env vector or auto, "
         "--reward env), 1.3 to 1.4 times faster (docs/rl.md)",
     )
-    if role == "controller":
-        parser.add_argument(
-            "--mix",
-            type=_json_list,
-            default=[],
-            metavar="JSON",
-            help="more games in the same rollouts (--learner batched): a JSON list of "
-            '{"env_id": ..., "env_kwargs": {...}, "n_envs": N}, e.g. '
+    parser.add_argument(
+        "--mix",
+        type=_json_list,
+        default=[],
+        metavar="JSON",
+        help="more games in the same rollouts (--learner batched): a JSON list of "
+        '{"env_id": ..., "env_kwargs": {...}, "n_envs": N}, e.g. '
+        + (
             '\'[{"env_id": "vformation/RandomDisplacement-v0", "env_kwargs": '
-            '{"M": 0.75}, "n_envs": 128}]\'; evaluations play --env\'s game',
+            '{"M": 0.75}, "n_envs": 128}]\''
+            if role == "controller"
+            else '\'[{"env_id": "vformation/AttackAMPC-v0", "env_kwargs": {"M": 1.0, '
+            '"opponent": "nn:PATH"}, "n_envs": 128}]\' (other batched controllers)'
         )
+        + "; evaluations play --env's game",
+    )
+    if role == "controller":
         parser.add_argument(
             "--init",
             dest="init_from",

@@ -41,6 +41,7 @@ from train.config import TrainConfig, model_config, refuse_saved, versions, writ
 from train.flags import add_train_arguments
 from train.vec_env import GymnasiumVecEnv, env_role, make_env, make_vec_env, make_vector_env
 from train.wrappers import wrap_for_training
+from vformation.envs import has_vector_env
 from vformation_env.mixed_vector_env import MixedVectorEnv
 
 __all__ = [
@@ -343,10 +344,13 @@ def train(
 def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
     """The :class:`TrainConfig` of parsed :func:`add_train_arguments` flags."""
     env_kwargs = dict(args.env_kwargs)
+    vec_env = args.vec_env
     if role == "attacker":
         env_kwargs.setdefault("opponent", args.opponent)
         if args.opponent_options:
             env_kwargs.setdefault("opponent_options", dict(args.opponent_options))
+        if vec_env is None:
+            vec_env = "vector" if has_vector_env(args.env, env_kwargs) else "subproc"
     return TrainConfig(
         env_id=args.env,
         algo=args.algo,
@@ -354,7 +358,7 @@ def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
         seed=args.seed,
         env_kwargs=env_kwargs,
         n_envs=args.n_envs,
-        vec_env=args.vec_env,
+        vec_env=vec_env,
         hyperparams=args.hyperparams,
         policy_kwargs=args.policy_kwargs,
         eval_freq=args.eval_freq,

@@ -32,6 +32,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 import vformation_env  # noqa: F401  (registers the ids)
 from agents.sb3 import LEARNING_VIEW, encode_acceleration, encode_displacement, learning_view
 from train.flags import SELFPLAY_GAMES, VEC_ENVS
+from vformation.envs import has_vector_env
 from vformation_env.batched_parallel_env import BatchedParallelEnv
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import AttackerEnv, ControllerEnv
@@ -166,6 +167,8 @@ def make_vec_env(
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
     kwargs = {**LEARNING_VIEW, **dict(env_kwargs or {})}
     has_vector = gym.spec(env_id).vector_entry_point is not None
+    if vec_env == "auto":
+        has_vector = has_vector_env(env_id, env_kwargs)
     kind = vec_env
     venv: Any = None
     if vec_env in ("auto", "vector"):

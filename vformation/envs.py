@@ -46,21 +46,34 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
-from vformation.registry import make_player
+from vformation.registry import batched_controller_name, make_player
+from vformation_env.attacker_vector_env import AttackerVectorEnv
 from vformation_env.engine import build_game
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import AttackerEnv, ControllerEnv
-from vformation_env.registration import warn_time_limit
+from vformation_env.registration import (
+    ID_GAMES,
+    check_max_episode_steps,
+    fit_episode_limit,
+    warn_time_limit,
+)
 from vformation_env.spaces import attacker_action_space
 
 __all__ = [
+    "ATTACKER_VECTOR_IDS",
     "FAST_CONTROLLER_OPTIONS",
+    "has_vector_env",
     "make_ampc_attack",
     "make_attack_ampc",
+    "make_attack_ampc_vector",
     "make_attack_collision",
+    "make_attack_collision_vector",
     "make_attack_energy",
+    "make_attack_energy_vector",
     "make_attack_heading",
+    "make_attack_heading_vector",
     "make_attacker_env",
+    "make_attacker_vector_env",
     "make_collision",
     "make_controller_env",
     "make_energy",
@@ -163,6 +176,107 @@ def make_attacker_env(
         raise ValueError("the attacker's environment needs a controller opponent")
     controller = _opponent("controller", opponent, opponent_options, spec)
     return AttackerEnv(spec, controller, **_env_kwargs(options, render_mode))
+
+
+def make_attacker_vector_env(
+    env_id: str,
+    num_envs: int = 1,
+    opponent: Any = "ampc",
+    opponent_options: Mapping[str, Any] | None = None,
+    *,
+    max_episode_steps: int | None = None,
+    **config: Any,
+) -> AttackerVectorEnv:
+    """The vector environment of the attacker id ``env_id``: ``num_envs`` flocks against
+    one batched controller (:class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`).
+
+    Parameters
+    ----------
+    env_id : str
+        ``vformation/AttackAMPC-v0``, ``AttackEnergy-v0``, ``AttackHeading-v0`` or
+        ``AttackCollision-v0``.
+    num_envs : int
+    opponent : str or batched controller, default "ampc"
+        ``"distilled"``, ``"nn:PATH"``, ``"sb3:PATH"`` (a saved controller, played
+        deterministically; :func:`vformation.registry.batched_controller_name`) or an
+        object with ``act_batch``. The default is the id's (as for
+        ``gymnasium.make``), and like any planning controller (``"ampc"``, ``"mpc"``)
+        it searches per flock: it is refused here, with the way to play it.
+    opponent_options : dict, optional
+        Keyword arguments of the opponent's constructor.
+    max_episode_steps : int, optional
+        As for :func:`vformation_env.registration.make_vector_env`.
+    **config
+        As for :class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`.
+    """
+    check_max_episode_steps(max_episode_steps)
+    if config.get("fast"):
+        raise ValueError(
+            f"fast=True chooses the AMPC controller, which plans per flock: the vector "
+            f"environment of {env_id} plays a batched controller (opponent='distilled', "
+            "'nn:PATH' or 'sb3:PATH')"
+        )
+    config.pop("fast", None)
+    if isinstance(opponent, str) and not batched_controller_name(opponent):
+        raise ValueError(
+            f"the vector environment of {env_id} plays a batched controller "
+            f"(opponent='distilled', 'nn:PATH' or 'sb3:PATH'), not {opponent!r}, which plans per "
+            "flock: use gymnasium.make_vec(..., vectorization_mode='sync') for it"
+        )
+    vector_options = {k: config.pop(k) for k in ("autoreset_mode", "parallel") if k in config}
+    render_mode = config.pop("render_mode", None)
+    spec, options = build_game(ID_GAMES[env_id], **config)
+    controller = _opponent("controller", opponent, opponent_options, spec)
+    env = AttackerVectorEnv(
+        num_envs, spec, controller, **_env_kwargs(options, render_mode), **vector_options
+    )
+    return fit_episode_limit(env_id, env, max_episode_steps)
+
+
+#: The attacker ids whose vector environment plays a batched controller.
+ATTACKER_VECTOR_IDS = (
+    "vformation/AttackAMPC-v0",
+    "vformation/AttackEnergy-v0",
+    "vformation/AttackHeading-v0",
+    "vformation/AttackCollision-v0",
+)
+
+
+def has_vector_env(env_id: str, config: Mapping[str, Any] | None = None) -> bool:
+    """Whether ``gymnasium.make_vec(env_id, vectorization_mode="vector_entry_point",
+    **config)`` plays: the id has a vector entry point and, for an attacker id, its
+    ``opponent`` (default the id's, ``"ampc"``) is a batched controller."""
+    import gymnasium
+
+    if gymnasium.spec(env_id).vector_entry_point is None:
+        return False
+    if env_id not in ATTACKER_VECTOR_IDS:
+        return True
+    config = dict(config) if isinstance(config, Mapping) else {}
+    opponent = config.get("opponent", "ampc")
+    batched = batched_controller_name(opponent) or callable(getattr(opponent, "act_batch", None))
+    return batched and not config.get("fast")
+
+
+def make_attack_ampc_vector(num_envs: int = 1, **config: Any) -> AttackerVectorEnv:
+    """Vector entry point of ``vformation/AttackAMPC-v0`` (:func:`make_attacker_vector_env`)."""
+    return make_attacker_vector_env("vformation/AttackAMPC-v0", num_envs, **config)
+
+
+def make_attack_energy_vector(num_envs: int = 1, **config: Any) -> AttackerVectorEnv:
+    """Vector entry point of ``vformation/AttackEnergy-v0`` (:func:`make_attacker_vector_env`)."""
+    return make_attacker_vector_env("vformation/AttackEnergy-v0", num_envs, **config)
+
+
+def make_attack_heading_vector(num_envs: int = 1, **config: Any) -> AttackerVectorEnv:
+    """Vector entry point of ``vformation/AttackHeading-v0`` (:func:`make_attacker_vector_env`)."""
+    return make_attacker_vector_env("vformation/AttackHeading-v0", num_envs, **config)
+
+
+def make_attack_collision_vector(num_envs: int = 1, **config: Any) -> AttackerVectorEnv:
+    """Vector entry point of ``vformation/AttackCollision-v0``
+    (:func:`make_attacker_vector_env`)."""
+    return make_attacker_vector_env("vformation/AttackCollision-v0", num_envs, **config)
 
 
 def make_reach(**config: Any) -> ControllerEnv:

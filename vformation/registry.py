@@ -10,7 +10,8 @@ as ``Class(spec, **options)`` with the game's :class:`~vformation_env.games.Game
 A name ``"sb3:PATH"`` loads a saved Stable-Baselines3 model as a player; ``"nn:PATH"``
 a neural controller saved by ``vformation distill`` (:class:`agents.neural.NeuralController`;
 ``"sb3:PATH"`` naming such a model directory loads it too), and ``"distilled"`` the one
-committed at :data:`DISTILLED_MODEL` (docs/distill.md).
+committed at :data:`DISTILLED_MODEL` (docs/distill.md); the attacker ``"learned"`` the
+SB3 model committed at :data:`LEARNED_ATTACKER` (docs/rl.md).
 """
 
 from __future__ import annotations
@@ -27,9 +28,12 @@ __all__ = [
     "COLLISION_ATTACKERS",
     "CONTROLLERS",
     "DISTILLED_MODEL",
+    "LEARNED_ATTACKER",
+    "LEARNED_ATTACKER_OPTIONS",
     "NN_PREFIX",
     "PLAYER_PREFIXES",
     "SB3_PREFIX",
+    "batched_controller_name",
     "make_attacker",
     "make_controller",
     "make_player",
@@ -47,6 +51,8 @@ ATTACKERS: dict[str, str] = {
     "random": "agents.attackers:RandomDisplacementAttacker",
     "ampc": "agents.attackers:AMPCAttacker",
     "none": "agents.simple:NoAttacker",
+    # built by make_player from LEARNED_ATTACKER
+    "learned": "agents.sb3:SB3Player",
 }
 #: The collision game's attackers (its channel picks the class: ``docs/games.md``); they
 #: replace :data:`ATTACKERS` there.
@@ -61,6 +67,12 @@ NN_PREFIX = "nn:"
 PLAYER_PREFIXES = (SB3_PREFIX, NN_PREFIX)
 #: The neural controller ``"distilled"`` loads (a model directory in the checkout).
 DISTILLED_MODEL = Path(__file__).resolve().parents[1] / "results" / "distilled" / "model"
+#: The attacker ``"learned"`` loads: the strongest committed learned attacker
+#: (docs/rl.md, "Learned attackers"), a displacement attacker of B = 7 birds.
+LEARNED_ATTACKER = DISTILLED_MODEL.parents[1] / "learned_attacker" / "model.zip"
+#: How ``"learned"`` plays unless told otherwise: sampling its policy (seeded by the
+#: game's attacker stream), which is what it trained with and stronger than its mean.
+LEARNED_ATTACKER_OPTIONS: dict[str, Any] = {"deterministic": False}
 _NEURAL = "agents.neural:NeuralController"
 _NEURAL_HEADER = "model.json"
 
@@ -88,6 +100,15 @@ def make_player(role: str, name: str, spec: GameSpec, **options: Any) -> Player:
         raise ValueError(f"role must be 'controller' or 'attacker', got {role!r}")
     if name.startswith(NN_PREFIX) or (name == "distilled" and role == "controller"):
         return _neural(role, name, spec, options)
+    if role == "attacker" and name == "learned":
+        if not LEARNED_ATTACKER.is_file():
+            raise ValueError(
+                f"attacker 'learned' loads the committed model at {LEARNED_ATTACKER}, which "
+                "is not there; name another one with --attacker sb3:PATH"
+            )
+        return _load(ATTACKERS[name])(
+            LEARNED_ATTACKER, spec, role=role, **{**LEARNED_ATTACKER_OPTIONS, **options}
+        )
     if name.startswith(SB3_PREFIX):
         path = Path(name[len(SB3_PREFIX) :])
         if (
@@ -126,6 +147,14 @@ def _neural(role: str, name: str, spec: GameSpec, options: dict[str, Any]) -> Pl
     else:
         path = Path(name[len(NN_PREFIX) :])
     return _load(_NEURAL)(path, spec, **options)
+
+
+def batched_controller_name(name: Any) -> bool:
+    """Whether the controller ``name`` plays many flocks in one call (``act_batch``):
+    the neural controllers, ``"distilled"`` and ``"nn:PATH"``, and saved models
+    ``"sb3:PATH"`` (played deterministically). What the attacker ids' vector
+    environments (:func:`vformation.envs.make_attacker_vector_env`) need."""
+    return isinstance(name, str) and (name == "distilled" or name.startswith(PLAYER_PREFIXES))
 
 
 def make_controller(name: str, spec: GameSpec, **options: Any) -> Player:

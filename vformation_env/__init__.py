@@ -8,13 +8,15 @@ The model (pure functions): :func:`fitness` (``J`` and its parts), :func:`step`
 The environments: :func:`parallel_env` / :func:`env` (the two-player PettingZoo game,
 :mod:`vformation_env.parallel_env`), :class:`ControllerEnv` / :class:`AttackerEnv`
 (one side against a scripted player, :mod:`vformation_env.gym_envs`) and
-:class:`FlockVectorEnv` (``K`` flocks in one call, :mod:`vformation_env.vector_env`).
+:class:`FlockVectorEnv` (``K`` flocks in one call, :mod:`vformation_env.vector_env`;
+the attacker's side against one batched controller: :class:`AttackerVectorEnv`).
 Importing the package registers the Gymnasium ids
 ``vformation/Reach-v0``, ``vformation/RemoveBirds-v0``,
 ``vformation/RandomDisplacement-v0``, ``vformation/AMPCAttack-v0`` and
 ``vformation/AttackAMPC-v0`` (:mod:`vformation_env.registration`).
 """
 
+from vformation_env.attacker_vector_env import AttackerVectorEnv
 from vformation_env.batched_parallel_env import BatchedParallelEnv
 from vformation_env.collisions import closest_approach, collision_pairs, count_collisions
 from vformation_env.config import FlockConfig
@@ -31,6 +33,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AttackerEnv",
+    "AttackerVectorEnv",
     "BatchedParallelEnv",
     "ControllerEnv",
     "FitnessTerms",

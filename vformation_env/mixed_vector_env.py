@@ -88,6 +88,8 @@ class MixedVectorEnv(VectorEnv):
         Gymnasium's ``SyncVectorEnv``, and adapters look for it).
     slices : list of slice
         The entries of the batch that belong to each environment.
+    agent_side : str or None
+        ``"controller"`` or ``"attacker"``: the side of every part (they must agree).
     """
 
     def __init__(self, envs: Sequence[VectorEnv]) -> None:
@@ -102,12 +104,19 @@ class MixedVectorEnv(VectorEnv):
                         f"envs[{j}].{name} is {getattr(env, name)}, envs[0]'s is "
                         f"{getattr(first, name)}: mixed games need the same flock size and view"
                     )
+            if getattr(env, "agent_side", None) != getattr(first, "agent_side", None):
+                raise ValueError(
+                    f"envs[{j}] is the {getattr(env, 'agent_side', None)}'s side, envs[0] the "
+                    f"{getattr(first, 'agent_side', None)}'s: mixed games need one side"
+                )
             if env.metadata.get("autoreset_mode") != first.metadata.get("autoreset_mode"):
                 raise ValueError(
                     f"envs[{j}] resets in {env.metadata.get('autoreset_mode')}, envs[0] in "
                     f"{first.metadata.get('autoreset_mode')}: the autoreset modes must agree"
                 )
         self.parts = envs
+        #: The side the agent plays in every part (None if the parts do not say).
+        self.agent_side = getattr(first, "agent_side", None)
         self.sizes = [int(e.num_envs) for e in envs]
         bounds = np.cumsum([0, *self.sizes])
         self.slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]

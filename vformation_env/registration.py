@@ -7,13 +7,13 @@ id                                    agent       scripted opponent (``opponent=
 ``vformation/RemoveBirds-v0``         controller  ``"remove"`` (only if it chooses)   yes
 ``vformation/RandomDisplacement-v0``  controller  ``"random"``                        yes
 ``vformation/AMPCAttack-v0``          controller  ``"ampc"`` attacker                 sync
-``vformation/AttackAMPC-v0``          attacker    ``"ampc"`` controller               sync
+``vformation/AttackAMPC-v0``          attacker    ``"ampc"`` controller               yes (batched)
 ``vformation/Energy-v0``              controller  ``"random"``                        yes
-``vformation/AttackEnergy-v0``        attacker    ``"ampc"`` controller               sync
+``vformation/AttackEnergy-v0``        attacker    ``"ampc"`` controller               yes (batched)
 ``vformation/Heading-v0``             controller  ``"random"``                        yes
-``vformation/AttackHeading-v0``       attacker    ``"ampc"`` controller               sync
+``vformation/AttackHeading-v0``       attacker    ``"ampc"`` controller               yes (batched)
 ``vformation/Collision-v0``           controller  ``"random"``                        yes
-``vformation/AttackCollision-v0``     attacker    ``"ampc"`` controller               sync
+``vformation/AttackCollision-v0``     attacker    ``"ampc"`` controller               yes (batched)
 ====================================  ==========  ==================================  ======
 
 ``vformation/Energy-v0`` and ``vformation/AttackEnergy-v0`` play the energy game
@@ -42,6 +42,13 @@ order one, so ``PPO("MlpPolicy", gymnasium.make(id))`` learns on every id;
 ``vector_entry_point`` (:func:`make_vector_env`, the
 :class:`~vformation_env.vector_env.FlockVectorEnv` with its built-in attackers):
 ``gymnasium.make_vec(id, num_envs=K)`` steps ``K`` flocks in one compiled call.
+The attacker ids marked *yes (batched)* have one too,
+:func:`vformation.envs.make_attacker_vector_env` (the
+:class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`), which plays a
+*batched* controller: ``gymnasium.make_vec("vformation/AttackAMPC-v0", num_envs=K,
+opponent="distilled")`` (or ``"nn:PATH"``, ``"sb3:PATH"``); their default opponent,
+AMPC, plans per flock and is refused there with the way to play it
+(``vectorization_mode="sync"``).
 ``vformation/AttackAMPC-v0``, ``vformation/AttackEnergy-v0``,
 ``vformation/AttackHeading-v0`` and ``vformation/AttackCollision-v0`` also take
 ``fast=True``: a cheaper AMPC controller for training
@@ -65,7 +72,7 @@ environment plays every game to its own end: see :func:`make_vector_env`.
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import gymnasium
 import numpy as np
@@ -75,10 +82,14 @@ from vformation_env.games import make_game_spec
 if TYPE_CHECKING:
     from vformation_env.vector_env import FlockVectorEnv
 
+_VecEnv = TypeVar("_VecEnv", bound="FlockVectorEnv")
+
 __all__ = [
     "ENV_IDS",
     "ID_GAMES",
     "MAX_EPISODE_STEPS",
+    "check_max_episode_steps",
+    "fit_episode_limit",
     "make_collision_vector",
     "make_energy_vector",
     "make_heading_vector",
@@ -105,22 +116,34 @@ ENV_IDS: dict[str, tuple[str, str | None]] = {
         "vformation_env.registration:make_random_displacement_vector",
     ),
     "vformation/AMPCAttack-v0": ("vformation.envs:make_ampc_attack", None),
-    "vformation/AttackAMPC-v0": ("vformation.envs:make_attack_ampc", None),
+    "vformation/AttackAMPC-v0": (
+        "vformation.envs:make_attack_ampc",
+        "vformation.envs:make_attack_ampc_vector",
+    ),
     "vformation/Energy-v0": (
         "vformation.envs:make_energy",
         "vformation_env.registration:make_energy_vector",
     ),
-    "vformation/AttackEnergy-v0": ("vformation.envs:make_attack_energy", None),
+    "vformation/AttackEnergy-v0": (
+        "vformation.envs:make_attack_energy",
+        "vformation.envs:make_attack_energy_vector",
+    ),
     "vformation/Heading-v0": (
         "vformation.envs:make_heading",
         "vformation_env.registration:make_heading_vector",
     ),
-    "vformation/AttackHeading-v0": ("vformation.envs:make_attack_heading", None),
+    "vformation/AttackHeading-v0": (
+        "vformation.envs:make_attack_heading",
+        "vformation.envs:make_attack_heading_vector",
+    ),
     "vformation/Collision-v0": (
         "vformation.envs:make_collision",
         "vformation_env.registration:make_collision_vector",
     ),
-    "vformation/AttackCollision-v0": ("vformation.envs:make_attack_collision", None),
+    "vformation/AttackCollision-v0": (
+        "vformation.envs:make_attack_collision",
+        "vformation.envs:make_attack_collision_vector",
+    ),
 }
 
 #: id -> the game its entry point plays.
@@ -202,7 +225,13 @@ def make_vector_env(
     """
     from vformation_env import vector_env
 
-    limit = max_episode_steps
+    check_max_episode_steps(max_episode_steps)
+    env = vector_env.FlockVectorEnv(num_envs, ID_GAMES[env_id], **config)
+    return fit_episode_limit(env_id, env, max_episode_steps)
+
+
+def check_max_episode_steps(limit: Any) -> None:
+    """Refuse a ``max_episode_steps`` that is not None, -1 or an integer >= 1."""
     if limit is not None and (
         isinstance(limit, bool)
         or not isinstance(limit, int | np.integer)
@@ -211,7 +240,13 @@ def make_vector_env(
         raise ValueError(
             f"max_episode_steps must be None, -1 (no limit) or an integer >= 1, got {limit!r}"
         )
-    env = vector_env.FlockVectorEnv(num_envs, ID_GAMES[env_id], **config)
+
+
+def fit_episode_limit(env_id: str, env: _VecEnv, max_episode_steps: int | None) -> _VecEnv:
+    """``env``, a vector environment of ``env_id`` that plays every game to its own end,
+    if ``max_episode_steps`` allows that (see :func:`make_vector_env`); else it is
+    closed and ValueError raised."""
+    limit = max_episode_steps
     budget = env.game_spec.max_steps
     if limit is None or limit == -1 or limit >= budget:
         return env

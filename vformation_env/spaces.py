@@ -92,7 +92,9 @@ __all__ = [
     "decode_displacement",
     "decode_displacements",
     "full_observation_space",
+    "decode_accelerations_batch",
     "relative_observation",
+    "relative_views_kernel",
     "relative_observation_size",
     "relative_observation_space",
 ]
@@ -325,6 +327,23 @@ def relative_view_kernel(pos, vel, alive, t_frac, phase, out, frame):
     out[tail] = min(max(t_frac, -OBS_CLIP), OBS_CLIP)
     for k in range(3):
         out[tail + 1 + k] = 1.0 if phase == k else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def relative_views_kernel(pos, vel, alive, t_frac, phase, out, frames):
+    """Compiled: :func:`relative_view_kernel` of ``K`` flocks (``pos``, ``vel`` ``(K, B,
+    2)``, ``alive`` ``(K, B)``, ``t_frac``, ``phase`` ``(K,)``) into ``out`` ``(K, 5 B +
+    4)`` and ``frames`` ``(K, 2)``."""
+    for k in range(pos.shape[0]):
+        relative_view_kernel(pos[k], vel[k], alive[k], t_frac[k], phase[k], out[k], frames[k])
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_accelerations_batch(u, vel, alive, frames, rho, out):
+    """Compiled: :func:`decode_accelerations` of ``K`` flocks (``u``, ``vel``, ``out``
+    ``(K, B, 2)``, ``alive`` ``(K, B)``, ``frames`` ``(K, 2)``)."""
+    for k in range(u.shape[0]):
+        decode_accelerations(u[k], vel[k], alive[k], frames[k, 0], frames[k, 1], rho, out[k])
 
 
 def relative_observation(

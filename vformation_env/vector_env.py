@@ -68,7 +68,6 @@ from gymnasium.vector.utils import batch_space
 from vformation_env.engine import OUTCOMES, FlockBatch, as_action, build_game, draw_start_states
 from vformation_env.games import GameSpec
 from vformation_env.gym_envs import FlockFrames, check_render_mode
-from vformation_env.players import PHASE_ATTACK, PHASE_FREE, PHASE_REMOVE
 from vformation_env.rendering import RENDER_FPS, RENDER_MODES
 from vformation_env.spaces import (
     controller_action_space,
@@ -180,12 +179,7 @@ class FlockVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.game_spec, self.options = build_game(game, **config)
         spec = self.game_spec
-        if spec.name not in SUPPORTED_GAMES:
-            raise ValueError(
-                f"the vector environment supports the games {SUPPORTED_GAMES}, not "
-                f"{spec.name!r} (its attacker plans per flock): use "
-                "gymnasium.make_vec(..., vectorization_mode='sync')"
-            )
+        self._check_game(spec)
         self.num_envs = int(num_envs)
         n_birds = spec.flock.n_birds
         self.n_birds = n_birds
@@ -193,10 +187,20 @@ class FlockVectorEnv(VectorEnv):
             self.single_observation_space = full_observation_space(n_birds, spec.max_steps)
         else:
             self.single_observation_space = relative_observation_space(n_birds)
-        self.single_action_space = controller_action_space(n_birds, self.options.action_mode)
+        self.single_action_space = self._single_action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._batch = FlockBatch(spec, self.options, self.num_envs, parallel=parallel)
+        controller_side = self.agent_side == "controller"
+        self._batch = FlockBatch(
+            spec,
+            self.options,
+            self.num_envs,
+            controller_agent=controller_side,
+            attacker_agent=not controller_side,
+            parallel=parallel,
+        )
+        #: the agent's relative views: the controller's (what it is shown) or the true ones
+        self._views = self._batch.rel if controller_side else self._batch.true_rel
         self._act_shape = (self.num_envs, *self.single_action_space.shape)
         self._acc_shape = (self.num_envs, n_birds, 2)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -206,6 +210,31 @@ class FlockVectorEnv(VectorEnv):
         self._attack_window = spec.attack_window
         self._started = False
         self._frames = FlockFrames(render_mode, spec)
+
+    #: The side the agent plays (:class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`
+    #: plays the other).
+    agent_side = "controller"
+
+    def _check_game(self, spec: GameSpec) -> None:
+        """Refuse a game whose attacker this environment cannot batch."""
+        if spec.name not in SUPPORTED_GAMES:
+            raise ValueError(
+                f"the vector environment supports the games {SUPPORTED_GAMES}, not "
+                f"{spec.name!r} (its attacker plans per flock): use "
+                "gymnasium.make_vec(..., vectorization_mode='sync')"
+            )
+
+    def _single_action_space(self) -> Any:
+        return controller_action_space(self.n_birds, self.options.action_mode)
+
+    def _advance(self, actions: np.ndarray, active: np.ndarray | None) -> np.ndarray:
+        """Play one step of the flocks ``active`` (None: all) with the agent's
+        ``actions`` ``(K, B, 2)``; returns the agent's rewards ``(K,)``."""
+        disp = None
+        if self._displaces:
+            disp = self._displacements(self._all if active is None else active)
+        self._batch.advance(actions, disp, active)
+        return self._batch.reward.copy()
 
     # ------------------------------------------------------------------ episodes
     def _start(self, idx: np.ndarray) -> None:
@@ -293,10 +322,7 @@ class FlockVectorEnv(VectorEnv):
         if restart.size:
             active = ~self._autoreset
             self._start(restart)
-        disp = None
-        if self._displaces:
-            disp = self._displacements(self._all if active is None else active)
-        b.advance(acc, disp, active)
+        rewards = self._advance(acc, active)
         terminated = b.terminated
         truncated = b.truncated
         self._autoreset = terminated | truncated
@@ -305,7 +331,7 @@ class FlockVectorEnv(VectorEnv):
             self.render()
         return (
             self._observations(phases),
-            b.reward.copy(),
+            rewards,
             terminated,
             truncated,
             self._infos(phases),
@@ -314,11 +340,9 @@ class FlockVectorEnv(VectorEnv):
     def _step_same(self, acc: np.ndarray):
         """SAME_STEP: step every flock, then reset the ones that ended."""
         b = self._batch
-        disp = self._displacements(self._all) if self._displaces else None
-        b.advance(acc, disp)
+        rewards = self._advance(acc, None)
         terminated = b.terminated
         truncated = b.truncated
-        rewards = b.reward.copy()
         done = terminated | truncated
         phases = self._phases()
         finals = None
@@ -342,7 +366,7 @@ class FlockVectorEnv(VectorEnv):
         out = np.full(self.num_envs, None, dtype=object)
         b = self._batch
         if b.relative:
-            rows = b.rel[idx]  # a fresh (n, 5 B + 4) array: the entries are its rows
+            rows = self._views[idx]  # a fresh (n, 5 B + 4) array: the entries are its rows
             for j, k in enumerate(idx.tolist()):  # the finished flocks only
                 out[k] = rows[j]
             return out
@@ -352,22 +376,13 @@ class FlockVectorEnv(VectorEnv):
         return out
 
     def _phases(self) -> np.ndarray:
-        b = self._batch
-        phases = np.where(b.t < self._attack_window, PHASE_ATTACK, PHASE_FREE)
-        phases[b.pending] = PHASE_REMOVE
-        return phases
+        return self._batch.phases()
 
     def _observations(self, phases: np.ndarray) -> Any:
         b = self._batch
         if b.relative:
-            return b.rel.copy()
-        return {
-            "pos": b.pos + b.disp if b.spoofs else b.pos.copy(),  # what the agent is shown
-            "vel": b.vel.copy(),
-            "alive": b.alive.astype(np.int8),
-            "step": b.t.copy(),
-            "phase": phases,
-        }
+            return self._views.copy()
+        return b.full_observations(phases, seen=self.agent_side == "controller")
 
     def _infos(self, phases: np.ndarray, mask: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info, with ``mask`` (default all True) as every ``_key``."""

@@ -199,7 +199,8 @@ def add_player_arguments(parser: argparse.ArgumentParser) -> None:
     add_controller_arguments(p, PLAYER_HELP, default="ampc")
     p.add_argument(
         "--attacker",
-        help="remove, random, ampc, none, or sb3:PATH (default: the game's own: none for "
+        help="remove, random, ampc, none, learned (the committed learned displacement "
+        "attacker, B = 7: docs/rl.md), or sb3:PATH (default: the game's own: none for "
         "rbg with named birds, random for rdg, energy, heading and collision, ampc for "
         "the AMPC game; in the collision game random and ampc are its channel's "
         "attackers; "

@@ -471,6 +471,28 @@ class FlockBatch:
             return self.pos[k] + self.disp[k]
         return self.pos[k].copy()
 
+    def phases(self) -> NDArray[np.int64]:
+        """:meth:`phase` of every flock, ``(K,)`` int64 (a fresh array)."""
+        phases = np.where(self.t < self._attack_window, PHASE_ATTACK, PHASE_FREE)
+        phases[self.pending] = PHASE_REMOVE
+        return phases
+
+    def full_observations(
+        self, phases: NDArray[np.int64] | None = None, seen: bool = False
+    ) -> dict[str, NDArray]:
+        """The full observations of all flocks, batched (fresh arrays): ``pos``, ``vel``
+        ``(K, B, 2)``, ``alive`` ``(K, B)`` int8, ``step`` and ``phase`` ``(K,)``.
+
+        ``phases``: :meth:`phases`, if already computed; ``seen``: the controller's
+        positions (:meth:`seen_positions`), else the true ones."""
+        return {
+            "pos": self.pos + self.disp if seen and self.spoofs else self.pos.copy(),
+            "vel": self.vel.copy(),
+            "alive": self.alive.astype(np.int8),
+            "step": self.t.copy(),
+            "phase": self.phases() if phases is None else phases,
+        }
+
     def full_observation(self, k: int, seen: bool = False) -> dict[str, Any]:
         """The players' full observation of flock ``k`` (fresh copies); ``seen``: the
         controller's (:meth:`seen_positions`), else the true state."""
