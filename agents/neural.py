@@ -62,6 +62,7 @@ from vformation_env.players import (
     PHASE_REMOVE,
     Observation,
     ScriptedPlayer,
+    unpack_batched_observation,
     unpack_observation,
 )
 
@@ -629,7 +630,8 @@ class NeuralController(ScriptedPlayer):
 
     def act_batch(self, observation: Mapping[str, Any]) -> NDArray[np.float64]:
         """Accelerations ``(K, B, 2)`` for ``K`` flocks at once: what :meth:`act` gives
-        each, in one NumPy pass (a batched controller of
+        each, in one pass (NumPy below :data:`TORCH_BATCH` flocks, torch from there on;
+        a batched controller of
         :class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`).
 
         Parameters
@@ -638,25 +640,8 @@ class NeuralController(ScriptedPlayer):
             Batched full observations: ``pos``, ``vel`` ``(K, B, 2)``, ``alive``
             ``(K, B)``, ``step`` and ``phase`` ``(K,)``.
         """
-        pos = np.asarray(observation["pos"], dtype=np.float64)
-        vel = np.asarray(observation["vel"], dtype=np.float64)
-        alive = np.asarray(observation["alive"]).astype(bool)
-        step = np.asarray(observation["step"], dtype=np.float64).reshape(-1)
-        phase = np.asarray(observation["phase"]).reshape(-1)
-        k = pos.shape[0] if pos.ndim == 3 else -1
-        if (
-            pos.ndim != 3
-            or pos.shape[2] != 2
-            or vel.shape != pos.shape
-            or alive.shape != pos.shape[:2]
-            or step.shape != (k,)
-            or phase.shape != (k,)
-        ):
-            raise ValueError(
-                "a batched observation needs pos, vel (K, B, 2), alive (K, B) and step, "
-                f"phase (K,); got pos {pos.shape}, vel {vel.shape}, alive {alive.shape}, "
-                f"step {step.shape}, phase {phase.shape}"
-            )
+        pos, vel, alive, step, phase = unpack_batched_observation(observation)
+        k = pos.shape[0]
         inputs = (pos, vel, alive, step / self.spec.max_steps, (phase == PHASE_ATTACK) * 1.0)
         rho = float(self.spec.flock.rho)
         if k >= TORCH_BATCH:

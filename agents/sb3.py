@@ -45,7 +45,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vformation_env.games import GameSpec
-from vformation_env.players import PHASE_REMOVE, Observation, unpack_observation
+from vformation_env.players import (
+    PHASE_REMOVE,
+    Observation,
+    unpack_batched_observation,
+    unpack_observation,
+)
 from vformation_env.spaces import (
     POS_SCALE,
     VEL_SCALE,
@@ -496,11 +501,8 @@ class SB3Player:
         one policy call: what :meth:`act` gives each (a batched controller of
         :class:`~vformation_env.attacker_vector_env.AttackerVectorEnv`).
 
-        Parameters
-        ----------
-        observation : dict
-            Batched full observations: ``pos``, ``vel`` ``(K, B, 2)``, ``alive``
-            ``(K, B)``, ``step`` and ``phase`` ``(K,)``.
+        ``observation`` holds the batched full observations of ``K`` flocks of the
+        model's ``B`` (:func:`~vformation_env.players.unpack_batched_observation`).
 
         Raises
         ------
@@ -514,25 +516,8 @@ class SB3Player:
                 f"deterministic=True); this player is a {self.role} with "
                 f"deterministic={self.deterministic}"
             )
-        pos = np.ascontiguousarray(observation["pos"], dtype=np.float64)
-        vel = np.ascontiguousarray(observation["vel"], dtype=np.float64)
-        alive = np.ascontiguousarray(observation["alive"], dtype=bool)
-        step = np.asarray(observation["step"], dtype=np.float64).reshape(-1)
-        phase = np.ascontiguousarray(observation["phase"], dtype=np.int64).reshape(-1)
-        k, b = pos.shape[:2] if pos.ndim == 3 else (-1, -1)
-        if (
-            pos.shape != (k, self.n_birds, 2)
-            or vel.shape != pos.shape
-            or alive.shape != (k, b)
-            or step.shape != (k,)
-            or phase.shape != (k,)
-        ):
-            raise ValueError(
-                f"a batched observation of {self.n_birds} birds needs pos, vel (K, "
-                f"{self.n_birds}, 2), alive (K, {self.n_birds}) and step, phase (K,); got "
-                f"pos {pos.shape}, vel {vel.shape}, alive {alive.shape}, step {step.shape}, "
-                f"phase {phase.shape}"
-            )
+        pos, vel, alive, step, phase = unpack_batched_observation(observation, self.n_birds)
+        k, b = alive.shape
         views = np.empty((k, relative_observation_size(b)), dtype=np.float32)
         frames = np.empty((k, 2))
         relative_views_kernel(pos, vel, alive, step / self._max_steps, phase, views, frames)

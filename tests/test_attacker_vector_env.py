@@ -71,6 +71,8 @@ def test_act_batch_is_act_per_flock_on_both_paths():
     np.testing.assert_allclose(player.act_batch(small), want, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="batched observation"):
         player.act_batch({**small, "step": small["step"][:2]})
+    with pytest.raises(ValueError, match="dict of arrays 'pos'"):
+        player.act_batch({"pos": small["pos"]})
 
 
 def test_vector_entry_points_and_their_refusals():

@@ -29,7 +29,15 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Player", "ScriptedPlayer", "observation", "PHASE_REMOVE", "PHASE_ATTACK", "PHASE_FREE"]
+__all__ = [
+    "Player",
+    "ScriptedPlayer",
+    "observation",
+    "unpack_batched_observation",
+    "PHASE_REMOVE",
+    "PHASE_ATTACK",
+    "PHASE_FREE",
+]
 
 Role = Literal["controller", "attacker"]
 Observation = Mapping[str, Any]
@@ -129,4 +137,46 @@ def unpack_observation(obs: Observation) -> tuple[NDArray, NDArray, NDArray[np.b
             "'pos', 'vel', 'alive', 'step' (and 'phase'); got "
             f"{type(obs).__name__}"
         ) from None
+    return pos, vel, alive, step, phase
+
+
+def unpack_batched_observation(
+    obs: Observation, n_birds: int | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray, NDArray]:
+    """``(pos, vel, alive, step, phase)`` of the batched full observations of ``K``
+    flocks (what a batched controller's ``act_batch`` is given): C-contiguous ``pos``,
+    ``vel`` ``(K, B, 2)`` float64, ``alive`` ``(K, B)`` bool, ``step`` ``(K,)`` float64
+    and ``phase`` ``(K,)`` int64.
+
+    Raises
+    ------
+    ValueError
+        Missing keys or shapes that do not fit (``B`` must be ``n_birds`` when given).
+    """
+    try:
+        pos = np.ascontiguousarray(obs["pos"], dtype=np.float64)
+        vel = np.ascontiguousarray(obs["vel"], dtype=np.float64)
+        alive = np.ascontiguousarray(obs["alive"], dtype=bool)
+        step = np.asarray(obs["step"], dtype=np.float64).reshape(-1)
+        phase = np.ascontiguousarray(obs["phase"], dtype=np.int64).reshape(-1)
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(
+            "a batched observation is a dict of arrays 'pos', 'vel', 'alive', 'step', "
+            f"'phase'; got {type(obs).__name__}"
+        ) from None
+    k, b = pos.shape[:2] if pos.ndim == 3 else (-1, -1)
+    want_b = b if n_birds is None else n_birds
+    if (
+        pos.shape != (k, want_b, 2)
+        or vel.shape != pos.shape
+        or alive.shape != (k, b)
+        or step.shape != (k,)
+        or phase.shape != (k,)
+    ):
+        birds = "B" if n_birds is None else str(n_birds)
+        raise ValueError(
+            f"a batched observation of {birds} birds needs pos, vel (K, {birds}, 2), alive "
+            f"(K, {birds}) and step, phase (K,); got pos {pos.shape}, vel {vel.shape}, "
+            f"alive {alive.shape}, step {step.shape}, phase {phase.shape}"
+        )
     return pos, vel, alive, step, phase
