@@ -82,7 +82,6 @@ def resolve_vec_env(env_id: str, vec_env: str, env_kwargs: Mapping[str, Any] | N
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
     if vec_env != "auto":
         return vec_env
-    gym.spec(env_id)  # an unknown id is refused by Gymnasium's own error
     return "vector" if has_vector_env(env_id, env_kwargs) else "dummy"
 
 

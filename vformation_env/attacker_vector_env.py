@@ -89,7 +89,6 @@ class AttackerVectorEnv(FlockVectorEnv):
     recovery), as in the single environment.
     """
 
-    metadata = {**FlockVectorEnv.metadata, "autoreset_mode": AutoresetMode.NEXT_STEP}
     agent_side = "attacker"
 
     def __init__(
