@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 import vformation_env
-from agents.sb3 import CONFIG_NAME, LEARNING_VIEW
+from agents.sb3 import CONFIG_NAME, LEARNING_VIEW, load_config
 from train.flags import (
     ALGOS,
     ATTACKER_IDS,
@@ -250,6 +250,13 @@ class TrainConfig:
         action mean (a controller id, ``algo="ppo"`` and ``action_scale=1`` only; the
         network's output is already the normalized action). None (default): SB3's
         ``MlpPolicy`` from scratch.
+    resume_from : str or None
+        A model saved by :func:`train.training.train` (its directory or ``model.zip``,
+        with ``config.json`` beside it) to continue: its policy, optimiser state and
+        hyper-parameters, over which :attr:`hyperparams` apply; ``timesteps`` more
+        steps are learned. The saved model must be of the same side, algorithm, number
+        of birds and action scale, and ``policy_kwargs`` must be empty (the network is
+        the saved one). Not with ``init_from``. None (default): a fresh model.
     max_wall_time : float or None
         Stop learning after this many seconds of ``learn`` (the evaluations
         included), ``> 0``; the model is then saved and evaluated as at the end of any
@@ -280,6 +287,7 @@ class TrainConfig:
     learner: str = "sb3"
     mix: tuple[Mapping[str, Any], ...] = ()
     init_from: str | None = None
+    resume_from: str | None = None
     max_wall_time: float | None = None
     device: str = "cpu"
     torch_threads: int = 1
@@ -348,6 +356,8 @@ class TrainConfig:
                     "init_from fine-tunes a distilled per-bird controller with PPO; it needs "
                     + "; ".join(wrong)
                 )
+        if self.resume_from is not None:
+            self._check_resume()
         limit = self.max_wall_time
         if limit is not None and (
             isinstance(limit, bool) or not isinstance(limit, int | float) or not limit > 0
@@ -363,6 +373,39 @@ class TrainConfig:
         object.__setattr__(
             self, "policy_kwargs", _json_mapping("policy_kwargs", self.policy_kwargs)
         )
+
+    def _check_resume(self) -> None:
+        """Refuse a :attr:`resume_from` that this run cannot continue (before anything
+        is built): each mismatch with the saved ``config.json`` is named."""
+        if not isinstance(self.resume_from, str | os.PathLike) or not str(self.resume_from):
+            raise ValueError(
+                f"resume_from must be the path of a saved model, got {self.resume_from!r}"
+            )
+        object.__setattr__(self, "resume_from", str(self.resume_from))
+        try:
+            saved = load_config(self.resume_from)
+        except ValueError as exc:
+            raise ValueError(f"resume_from: {exc}") from None
+        wrong = []
+        if self.init_from is not None:
+            wrong.append("no init_from (the saved model already has its network)")
+        if self.policy_kwargs:
+            wrong.append(f"no policy_kwargs (got {dict(self.policy_kwargs)!r})")
+        for name, mine in (
+            ("role", self.role),
+            ("algo", self.algo),
+            ("action_scale", float(self.action_scale)),
+        ):
+            theirs = saved.get(name)
+            if name == "action_scale":
+                theirs = float(theirs if theirs is not None else 1.0)
+            if theirs != mine:
+                wrong.append(f"{name} {theirs!r} as the saved model (got {mine!r})")
+        if wrong:
+            raise ValueError(
+                f"resume_from {str(self.resume_from)!r} continues a saved model; it needs "
+                + "; ".join(wrong)
+            )
 
     def _check_mix(self, mix: Any) -> tuple[dict[str, Any], ...]:
         if isinstance(mix, Mapping) or not isinstance(mix, list | tuple):

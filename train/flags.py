@@ -208,6 +208,17 @@ def add_train_arguments(parser: argparse.ArgumentParser, role: str) -> None:
             "plays it at any flock size). Use --action-scale 1",
         )
     parser.add_argument(
+        "--resume",
+        dest="resume_from",
+        default=None,
+        metavar="PATH",
+        help="continue a model saved by `vformation train` (its directory or model.zip): "
+        "its network, optimiser state and hyper-parameters (--hyperparams override them), "
+        "for --timesteps more steps; the same side, --algo and --action-scale, no "
+        "--policy-kwargs. --out gets the continued model (it may be PATH's directory "
+        "with --overwrite)",
+    )
+    parser.add_argument(
         "--max-wall-time",
         type=float,
         default=None,

@@ -18,6 +18,7 @@ Every model learns on the environments' learning view (``obs_mode="relative"``,
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -34,7 +35,7 @@ from stable_baselines3.common.logger import configure, make_output_format
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from agents.sb3 import CONFIG_NAME
+from agents.sb3 import CONFIG_NAME, load_config, resolve_model_path
 from train.batched_ppo import BatchedPPO
 from train.callbacks import TqdmCallback, WallClockLimit, WinRateCallback
 from train.config import TrainConfig, model_config, refuse_saved, versions, write_config
@@ -243,16 +244,21 @@ def train(
                     f"the environment has rho = {rho}"
                 )
             policy, policy_kwargs["actor"] = PerBirdActorCriticPolicy, spec
-        model = make_model(
-            config.algo,
-            venv,
-            seed=config.seed,
-            device=config.device,
-            verbose=verbose,
-            policy_kwargs=policy_kwargs,
-            policy=policy,
-            **algo_kwargs,
-        )
+        resumed = None
+        if config.resume_from is not None:
+            model, resumed = _resume(config, venv, eval_env, verbose)
+            algo_kwargs = {**resumed.get("hyperparams", {}), **config.hyperparams}
+        else:
+            model = make_model(
+                config.algo,
+                venv,
+                seed=config.seed,
+                device=config.device,
+                verbose=verbose,
+                policy_kwargs=policy_kwargs,
+                policy=policy,
+                **algo_kwargs,
+            )
         if init_state is not None:
             model.policy.per_bird.load_state_dict(init_state)
         formats = ["csv"] + (["stdout"] if verbose else [])
@@ -293,7 +299,7 @@ def train(
         wall = time.perf_counter() - start
         model.save(out / "model.zip")
         actor_dir = None
-        if config.init_from is not None:
+        if config.init_from is not None or (resumed or {}).get("actor"):
             from agents.neural_sb3 import export_actor
 
             actor_dir = ACTOR_NAME
@@ -301,7 +307,7 @@ def train(
                 model.policy,
                 out / ACTOR_NAME,
                 extra={
-                    "fine_tuned_from": str(config.init_from),
+                    "fine_tuned_from": str(config.init_from or resumed["init_from"]),
                     "train": config.to_dict(),
                     "timesteps": int(model.num_timesteps),
                 },
@@ -322,11 +328,17 @@ def train(
             reward=config.reward,
             budget_end=config.budget_end,
             learner=config.learner,
-            init_from=config.init_from,
+            init_from=config.init_from or (resumed or {}).get("init_from"),
             actor=actor_dir,
+            resumed_from=config.resume_from,
+            timesteps_before=int(resumed.get("timesteps_total", resumed["timesteps"]))
+            if resumed
+            else 0,
             stopped_by_wall_clock=bool(clock is not None and clock.stopped),
             vec_env=kind,
             timesteps=int(model.num_timesteps),
+            timesteps_total=int(model.num_timesteps)
+            + (int(resumed.get("timesteps_total", resumed["timesteps"])) if resumed else 0),
             wall_time=wall,
             timesteps_per_second=model.num_timesteps / wall if wall > 0 else None,
             final_eval=win.history[-1] if win.history else None,
@@ -338,6 +350,45 @@ def train(
         eval_env.close()
         write_config(out, data)
         return data
+
+
+def _resume(
+    config: TrainConfig, venv: VecEnv, eval_env: Any, verbose: int
+) -> tuple[BaseAlgorithm, dict[str, Any]]:
+    """The model saved at ``config.resume_from``, on ``venv``, with ``config.hyperparams``
+    set over its own, seeded by ``config.seed``; and its ``config.json``."""
+    path, _ = resolve_model_path(config.resume_from)
+    saved = load_config(path)
+    for name, space in (
+        ("observation_shape", eval_env.observation_space),
+        ("action_shape", eval_env.action_space),
+    ):
+        if list(saved.get(name, [])) != list(space.shape):
+            raise ValueError(
+                f"resume_from {config.resume_from!r}: the saved model's {name} is "
+                f"{saved.get(name)} ({saved.get('n_birds')} birds), {config.env_id} with "
+                f"these env_kwargs has {list(space.shape)}"
+            )
+    algo_class = ALGO_CLASSES[config.algo]
+    allowed = set(inspect.signature(algo_class.__init__).parameters) - {
+        "self",
+        "policy",
+        "env",
+        "policy_kwargs",
+        "device",
+        "seed",
+        "verbose",
+    }
+    unknown = sorted(set(config.hyperparams) - allowed)
+    if unknown:  # SB3's load would set any attribute, a typo included
+        raise ValueError(
+            f"hyperparams: {unknown} are not {algo_class.__name__} arguments "
+            f"(allowed: {sorted(allowed)})"
+        )
+    model = algo_class.load(path, env=venv, device=config.device, **dict(config.hyperparams))
+    model.set_random_seed(config.seed)
+    model.verbose = verbose
+    return model, saved
 
 
 # ---------------------------------------------------------------------- command line
@@ -369,6 +420,7 @@ def config_from_args(args: argparse.Namespace, role: str) -> TrainConfig:
         budget_end=args.budget_end,
         learner=args.learner,
         init_from=getattr(args, "init_from", None),
+        resume_from=args.resume_from,
         mix=tuple(getattr(args, "mix", ())),
         max_wall_time=args.max_wall_time,
         device=args.device,
