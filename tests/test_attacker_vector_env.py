@@ -206,3 +206,26 @@ def test_learned_attacker_by_name():
         from vformation.registry import make_controller
 
         make_controller("learned", spec)
+
+
+def test_learned_attacker_is_keyed_by_its_model(tmp_path, monkeypatch):
+    # a retrained committed attacker must not be answered from the old one's stored games
+    import shutil
+
+    from vformation import registry
+    from vformation.experiments import MODEL_DIGEST_KEY, Experiment
+
+    entry = Experiment("ampc", {"M": 1.0}, attacker="learned").to_config()["attacker"]
+    digest = entry[MODEL_DIGEST_KEY]
+    sb3 = Experiment("ampc", {"M": 1.0}, attacker=f"sb3:{registry.LEARNED_ATTACKER}")
+    assert sb3.to_config()["attacker"][MODEL_DIGEST_KEY] == digest  # the same two files
+    copy = tmp_path / "learned"
+    shutil.copytree(registry.LEARNED_ATTACKER.parent, copy)
+    monkeypatch.setattr(registry, "LEARNED_ATTACKER", copy / "model.zip")
+    assert (
+        Experiment("ampc", {"M": 1.0}, attacker="learned").to_config()["attacker"][MODEL_DIGEST_KEY]
+        == digest
+    )
+    (copy / "model.zip").write_bytes((copy / "model.zip").read_bytes() + b"\0")
+    changed = Experiment("ampc", {"M": 1.0}, attacker="learned").to_config()["attacker"]
+    assert changed[MODEL_DIGEST_KEY] != digest

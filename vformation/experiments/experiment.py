@@ -33,8 +33,9 @@ defaults of the players live in :mod:`agents`, so leaving such an option out and
 its default value are two keys. A preset is stored by name: if a later version changes
 what a preset searches, start a new store for it. The ``label`` is not
 part of the key: the store keeps labels beside the configs, so a row can be renamed
-without losing its games. A saved-model player (``"sb3:PATH"``) also carries
-``"model_sha256"``, the SHA-256 of its ``model.zip`` and ``config.json``: a model
+without losing its games. A saved-model player (``"sb3:PATH"``, ``"nn:PATH"``,
+``"distilled"``, ``"learned"``) also carries ``"model_sha256"``, the SHA-256 of its
+files (:func:`model_digest`): a model
 retrained at the same path is a new key, and extending the games of a config whose
 model has changed since is refused.
 
@@ -176,9 +177,14 @@ MODEL_DIGEST_KEY = "model_sha256"
 
 def _neural_model_files(name: str) -> list[Path] | None:
     """The files of a neural controller (``"nn:DIR"``, ``"distilled"``, or ``"sb3:DIR"``
-    holding one), or ``None`` when ``name`` names none."""
+    holding one) or of the committed attacker ``"learned"``, or ``None`` when ``name``
+    names none."""
     if name == "distilled":
         folder = _registry.DISTILLED_MODEL
+    elif name == "learned":  # an SB3 model: the pair of files model_digest reads for one
+        zip_path = _registry.LEARNED_ATTACKER
+        files = [zip_path, zip_path.with_name("config.json")]
+        return files if all(f.is_file() for f in files) else None
     elif name.startswith(NN_PREFIX):
         folder = Path(name[len(NN_PREFIX) :])
     elif name.startswith(SB3_PREFIX):
@@ -193,8 +199,8 @@ def _neural_model_files(name: str) -> list[Path] | None:
 
 def model_digest(name: str) -> str | None:
     """SHA-256 of a saved model's files: ``model.zip`` and ``config.json`` of an
-    ``"sb3:PATH"`` player, ``model.json`` and ``weights.pt`` of a neural controller
-    (``"nn:DIR"``, ``"distilled"``).
+    ``"sb3:PATH"`` player and of ``"learned"``, ``model.json`` and ``weights.pt`` of a
+    neural controller (``"nn:DIR"``, ``"distilled"``).
 
     ``None`` for other names and when the files are missing (building the player then
     reports what is missing).
