@@ -66,8 +66,9 @@ def test_resume_continues_the_saved_network(saved, tmp_path):
     assert PPO.load(tmp_path / "model.zip").learning_rate == 0.0
 
 
-def test_resume_learns_from_the_saved_weights(saved, tmp_path):
-    train(_config(resume_from=str(saved / "model.zip")), tmp_path, verbose=0)
+@pytest.mark.parametrize("learner", ["sb3", "batched"])
+def test_resume_learns_from_the_saved_weights(saved, tmp_path, learner):
+    train(_config(resume_from=str(saved / "model.zip"), learner=learner), tmp_path, verbose=0)
     before, after = _params(saved), _params(tmp_path)
     assert any(not torch.equal(before[k], after[k]) for k in before)
     assert [tuple(v.shape) for v in before.values()] == [tuple(v.shape) for v in after.values()]
