@@ -315,3 +315,21 @@ def test_fill_traces_needs_an_existing_db(tmp_path):
     with pytest.raises(SystemExit):
         main(["--fill-traces", "--db", str(tmp_path / "missing.sqlite")])
     assert not (tmp_path / "missing.sqlite").exists()
+
+
+def test_fill_traces_of_the_configurations_of_a_label(tmp_path, capsys):
+    path = tmp_path / "old.sqlite"
+    coin = _coin_store(path, 2, with_traces=False)
+    other = dataclasses.replace(COIN, params={**dict(COIN.params), "M": 0.2}, label="other")
+    with Store(path) as store:
+        oid = store.register_config(other.to_config(), label="other")
+        record = play_experiment(other.to_config(), 0, 0)
+        store.add_run(oid, dataclasses.replace(record, trace=None))
+    _as_v1(path)
+    assert main(["--fill-traces", "--db", str(path), "--label", "other"]) == 0
+    assert "other: 1 traces filled" in capsys.readouterr().out
+    with Store(path) as store:
+        assert sorted(store.traces(oid)) == [0] and store.traces(coin) == {}
+    with pytest.raises(SystemExit):
+        main(["--fill-traces", "--db", str(path), "--label", "nothing"])
+    assert "--label: no configuration" in capsys.readouterr().err

@@ -18,7 +18,8 @@ is a function of its seed, replaying it gives its trace::
 
     python -m vformation.replay --fill-traces --db COPY.sqlite [--table table1 --row ...]
 
-replays the games of ``--db`` (every configuration, or the rows of ``--table``) that
+replays the games of ``--db`` (every configuration, the rows of ``--table``, or the
+configurations labelled ``--label``) that
 lack a trace, the first ``--games`` of each configuration (default: all), and stores a
 replayed game's trace only when its record equals the stored one
 (:func:`differences`); the others are listed and left without a trace. Each trace is
@@ -278,6 +279,15 @@ def _fill_main(args: argparse.Namespace, parser: argparse.ArgumentParser, err: T
             ids = [cid for cid in ids if cid in known]
         else:
             ids = list(store.configs())
+        if args.label:
+            labels = {cid: store.config(cid)[1] for cid in ids}
+            missing = sorted(set(args.label) - set(labels.values()))
+            if missing:
+                parser.error(
+                    f"--label: no configuration of {args.db} is labelled {missing} "
+                    f"(its labels: {sorted(set(labels.values()))})"
+                )
+            ids = [cid for cid in ids if labels[cid] in args.label]
         print(f"filling traces in {args.db}", flush=True)
         for cid in ids:
             label = store.config(cid)[1]
@@ -334,6 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--row", action="append", default=None, help="only this row (repeatable; default all)"
+    )
+    parser.add_argument(
+        "--label",
+        action="append",
+        default=None,
+        help="with --fill-traces: only the configurations of --db with this label "
+        "(repeatable; a label may name several; default all)",
     )
     parser.add_argument("--seed", type=int, default=0, help="master seed of the stored games (0)")
     parser.add_argument("--workers", type=positive_int, default=1, help="processes (1)")
