@@ -244,9 +244,10 @@ def train(
                     f"the environment has rho = {rho}"
                 )
             policy, policy_kwargs["actor"] = PerBirdActorCriticPolicy, spec
-        resumed = None
+        resumed, before = None, 0
         if config.resume_from is not None:
             model, resumed = _resume(config, venv, eval_env, verbose)
+            before = int(resumed.get("timesteps_total", resumed["timesteps"]))
             algo_kwargs = {**resumed.get("hyperparams", {}), **config.hyperparams}
         else:
             model = make_model(
@@ -331,14 +332,11 @@ def train(
             init_from=config.init_from or (resumed or {}).get("init_from"),
             actor=actor_dir,
             resumed_from=config.resume_from,
-            timesteps_before=int(resumed.get("timesteps_total", resumed["timesteps"]))
-            if resumed
-            else 0,
+            timesteps_before=before,
             stopped_by_wall_clock=bool(clock is not None and clock.stopped),
             vec_env=kind,
             timesteps=int(model.num_timesteps),
-            timesteps_total=int(model.num_timesteps)
-            + (int(resumed.get("timesteps_total", resumed["timesteps"])) if resumed else 0),
+            timesteps_total=int(model.num_timesteps) + before,
             wall_time=wall,
             timesteps_per_second=model.num_timesteps / wall if wall > 0 else None,
             final_eval=win.history[-1] if win.history else None,

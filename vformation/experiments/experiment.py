@@ -177,14 +177,9 @@ MODEL_DIGEST_KEY = "model_sha256"
 
 def _neural_model_files(name: str) -> list[Path] | None:
     """The files of a neural controller (``"nn:DIR"``, ``"distilled"``, or ``"sb3:DIR"``
-    holding one) or of the committed attacker ``"learned"``, or ``None`` when ``name``
-    names none."""
+    holding one), or ``None`` when ``name`` names none."""
     if name == "distilled":
         folder = _registry.DISTILLED_MODEL
-    elif name == "learned":  # an SB3 model: the pair of files model_digest reads for one
-        zip_path = _registry.LEARNED_ATTACKER
-        files = [zip_path, zip_path.with_name("config.json")]
-        return files if all(f.is_file() for f in files) else None
     elif name.startswith(NN_PREFIX):
         folder = Path(name[len(NN_PREFIX) :])
     elif name.startswith(SB3_PREFIX):
@@ -205,6 +200,8 @@ def model_digest(name: str) -> str | None:
     ``None`` for other names and when the files are missing (building the player then
     reports what is missing).
     """
+    if name == "learned":  # the committed SB3 attacker: digested as its sb3:PATH
+        name = SB3_PREFIX + str(_registry.LEARNED_ATTACKER)
     files: list[Path] | None = _neural_model_files(name)
     if files is None:
         if not name.startswith(SB3_PREFIX):
