@@ -558,7 +558,8 @@ def act_policy(
     return np.array(acc, dtype=np.float64)
 
 
-#: :meth:`NeuralController.act_batch` runs torch from this many flocks on, NumPy below.
+#: :meth:`NeuralController.act_batch` runs torch from this many flocks on, the inference
+#: copy (:mod:`agents.neural_numpy`) below.
 TORCH_BATCH = 64
 
 
@@ -583,8 +584,9 @@ class NeuralController(ScriptedPlayer):
     -----
     ``act`` returns accelerations ``(B, 2)`` and ``{"horizon": 0}``; zero at the
     removal move. The policy is deterministic, so ``reset`` has nothing to seed.
-    ``act`` runs the NumPy copy of the policy (:attr:`inference`,
-    :mod:`agents.neural_numpy`), which agrees with the torch ``forward`` to float32
+    ``act`` runs the policy's copy for inference (:attr:`inference`,
+    :mod:`agents.neural_numpy`; a per-bird policy through the compiled kernel of
+    :mod:`agents.neural_kernel`), which agrees with the torch ``forward`` to float32
     rounding and takes a fraction of its time.
     """
 
@@ -645,8 +647,9 @@ class NeuralController(ScriptedPlayer):
         inputs = (pos, vel, alive, step / self.spec.max_steps, (phase == PHASE_ATTACK) * 1.0)
         rho = float(self.spec.flock.rho)
         if k >= TORCH_BATCH:
-            # large batches: torch's kernels beat NumPy's (2.5 times at K = 1024, B = 7,
-            # one thread), where for one flock its per-operation overhead dominates
+            # large batches: torch's kernels beat the compiled per-flock loop (256 flocks
+            # of B = 7: 51 against 62 ms, one thread), where for one flock its
+            # per-operation overhead dominates
             with torch.inference_mode():
                 acc = self.policy(*as_tensors(*inputs), rho=rho).numpy()
         else:

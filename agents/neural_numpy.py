@@ -8,6 +8,12 @@ normalisation into NumPy arrays once; the result computes what the policy's
 ``forward`` does, step for step and in the same precisions (features and the output
 map in float64, the MLPs in float32), so the two agree to float32 rounding
 (``tests/test_distill.py``).
+
+A per-bird policy goes further: one compiled call of
+:func:`agents.neural_kernel.per_bird_forward` instead of NumPy's sixty-odd small
+operations, about a quarter of the time for one flock (``python -m benchmarks.rl``).
+Its NumPy form (:meth:`PolicyInference.per_bird_numpy`) stays as the reference the
+tests hold the kernel to.
 """
 
 from __future__ import annotations
@@ -104,6 +110,7 @@ class PolicyInference:
             self._encoder = _layers(policy.encoder)
             self._head = _layers(policy.head)
             self._forward: Callable[..., NDArray[np.float64]] = self._per_bird
+            self._kernel_weights = self._per_bird_weights()
         elif self.arch == "flat":
             self._net = _layers(policy.net)
             self._forward = self._flat
@@ -128,6 +135,23 @@ class PolicyInference:
             float(rho),
         )
 
+    def _per_bird_weights(self) -> dict[str, NDArray[np.float32]] | None:
+        """The arrays of :func:`agents.neural_kernel.per_bird_one`, or ``None`` where
+        the MLPs are not the three layers it computes."""
+        if len(self._encoder) != 3 or len(self._head) != 3:
+            return None
+        out = {
+            "pair_mean": self._norm["pair"][0],
+            "pair_std": self._norm["pair"][1],
+            "own_mean": self._norm["own"][0],
+            "own_std": self._norm["own"][1],
+        }
+        for prefix, layers in (("e", self._encoder), ("h", self._head)):
+            for k, (w, b) in enumerate(layers):
+                out[f"{prefix}_w{k}"] = np.ascontiguousarray(w, dtype=np.float32)
+                out[f"{prefix}_b{k}"] = np.ascontiguousarray(b, dtype=np.float32)
+        return out
+
     def _normed(self, name: str, x: NDArray[np.float64]) -> NDArray[np.float32]:
         mean, std = self._norm[name]
         return (x.astype(np.float32) - mean) / std
@@ -145,6 +169,19 @@ class PolicyInference:
         return acc
 
     def _per_bird(self, pos, vel, alive, t_frac, attacking, rho) -> NDArray[np.float64]:
+        if self._kernel_weights is not None:
+            # one compiled call (agents.neural_kernel), flock by flock: a flock gets the
+            # same accelerations alone (the player's case) or in a batch
+            from agents.neural_kernel import per_bird_forward
+
+            return per_bird_forward(
+                self._kernel_weights, pos, vel, alive, t_frac, attacking, rho, self.centred
+            )
+        return self.per_bird_numpy(pos, vel, alive, t_frac, attacking, rho)
+
+    def per_bird_numpy(self, pos, vel, alive, t_frac, attacking, rho) -> NDArray[np.float64]:
+        """The per-bird policy's forward in NumPy, a batch of flocks at once (arguments
+        as :meth:`__call__`, already as arrays): the compiled kernel's reference."""
         if alive.shape[0] and not alive.all() and (alive == alive[:1]).all():
             # one flock (the player's case) or flocks alike: the removed birds take no
             # part and get zero, so run on the birds in the flock only (B = 7 with one

@@ -323,7 +323,7 @@ def _action_costs(tmp: Path, quick: bool) -> tuple[str, dict[str, dict[str, floa
         players = {
             "sb3 (PPO MlpPolicy)": (SB3Player(model, spec), 2000 if not quick else 200),
             **{
-                f"distilled ({arch}, NumPy)": (NeuralController(path, spec), n_neural)
+                f"distilled ({arch})": (NeuralController(path, spec), n_neural)
                 for arch, path in neural.items()
             },
             "ampc (default)": (make_player("controller", "ampc", spec), 3 if not quick else 1),

@@ -250,6 +250,39 @@ def test_numpy_inference_equals_the_torch_forward(arch):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("centred", [True, False])
+def test_the_compiled_kernel_equals_numpy_and_torch(centred):
+    """The per-bird policy plays through agents.neural_kernel; its NumPy form and torch
+    are the references: they agree to float32 rounding for any B and removed birds, and
+    a flock gets the same numbers alone as in a batch of different flocks."""
+    torch.manual_seed(2)
+    policy = build_policy("per_bird", 7, hidden=16, centred=centred)
+    inference = compile_policy(policy)
+    rng = np.random.default_rng(8)
+    for n_birds in (2, 5, 7, 11):
+        pos = rng.normal(size=(4, n_birds, 2)) * 3
+        vel = rng.normal(size=(4, n_birds, 2)) * 0.3 + [0.0, 1.0]
+        vel[0, 0] = 0.0  # a bird at rest: its frame is the x axis, its bound zero
+        alive = rng.random((4, n_birds)) > 0.3
+        alive[:, :2] = True  # at least two birds in each flock
+        alive[1] = True
+        t_frac, attacking = rng.random(4), np.array([1.0, 0.0, 1.0, 0.0])
+        args = (pos, vel, alive, t_frac, attacking, 0.8)
+        batch = inference(*args)
+        for k in range(4):
+            alone = inference(pos[k : k + 1], vel[k : k + 1], alive[k : k + 1],
+                              t_frac[k : k + 1], attacking[k : k + 1], 0.8)  # fmt: skip
+            np.testing.assert_array_equal(alone[0], batch[k])
+        with torch.inference_mode():
+            want = policy(*as_tensors(pos, vel, alive, t_frac, attacking), rho=0.8).numpy()
+        assert np.abs(want).max() > 1e-3
+        np.testing.assert_allclose(batch, inference.per_bird_numpy(*args), rtol=0, atol=1e-6)
+        np.testing.assert_allclose(batch, want, rtol=0, atol=1e-6)
+        assert np.all(batch[~alive] == 0.0) and np.all(batch[0, 0] == 0.0)
+        bound = 0.8 * np.linalg.norm(vel, axis=-1)
+        assert np.all(np.linalg.norm(batch, axis=-1) <= bound + 1e-12)
+
+
 def test_neural_players_through_the_cli_and_their_digest_in_the_config(trained, tmp_path, capsys):
     _, path, _ = trained
     code = main(["play", "--game", "rbg", "--remove", "2", "--controller", f"nn:{path}",

@@ -121,7 +121,7 @@ def test_each_group_compiles_the_kernels_it_names():
         group.run()
         assert all(d.signatures for d in dispatchers), group.name
         assert group.name not in [g.name for g in cold_groups([group.name])]
-    assert set(warmup.COMMAND_GROUPS.get("render", ())) == {"model", "planners", "render"}
+    assert set(warmup.COMMAND_GROUPS.get("render", ())) == {"model", "planners", "neural", "render"}
 
 
 def test_warmup_command_skips_what_is_compiled(capsys):

@@ -168,6 +168,29 @@ def _run_render() -> None:
         upwash_field(np.zeros((4, 4, 2)), pos, vel)
 
 
+def _run_neural() -> None:
+    import numpy as np
+
+    from agents.neural_kernel import per_bird_forward
+
+    # a tiny per-bird policy (the kernel takes any width; torch is not needed)
+    rng = np.random.default_rng(0)
+    weights = {
+        "pair_mean": np.zeros(5, np.float32),
+        "pair_std": np.ones(5, np.float32),
+        "own_mean": np.zeros(3, np.float32),
+        "own_std": np.ones(3, np.float32),
+    }
+    for prefix, n_in, n_out in (("e", 5, 4), ("h", 11, 2)):
+        sizes = [(n_in, 4), (4, 4), (4, 4 if prefix == "e" else n_out)]
+        for k, shape in enumerate(sizes):
+            weights[f"{prefix}_w{k}"] = rng.normal(size=shape).astype(np.float32)
+            weights[f"{prefix}_b{k}"] = np.zeros(shape[1], np.float32)
+    pos = rng.normal(size=(1, 3, 2))
+    ones = np.ones(1)
+    per_bird_forward(weights, pos, np.ones((1, 3, 2)), np.ones((1, 3), bool), ones, ones, 1.0, True)
+
+
 #: The kernel groups, in the order ``vformation warmup`` compiles them.
 GROUPS: tuple[KernelGroup, ...] = (
     KernelGroup(
@@ -196,6 +219,12 @@ GROUPS: tuple[KernelGroup, ...] = (
         _run_envs,
     ),
     KernelGroup(
+        "neural",
+        "the distilled controllers' one-flock inference",
+        (("agents.neural_kernel", "_kernel"),),
+        _run_neural,
+    ),
+    KernelGroup(
         "render",
         "the upwash field of the frames",
         (("vformation_env.rendering.field", "_field_kernel"),),
@@ -208,13 +237,13 @@ _BY_NAME = {g.name: g for g in GROUPS}
 #: The groups each command compiles when it runs (``plot`` only for ``horizons``,
 #: which replays a game).
 COMMAND_GROUPS: dict[str, tuple[str, ...]] = {
-    "play": ("model", "planners"),
-    "smc": ("model", "planners"),
-    "reproduce": ("model", "planners"),
-    "render": ("model", "planners", "render"),
+    "play": ("model", "planners", "neural"),
+    "smc": ("model", "planners", "neural"),
+    "reproduce": ("model", "planners", "neural"),
+    "render": ("model", "planners", "neural", "render"),
     "plot": ("model", "planners"),
-    "train": ("model", "planners", "envs"),
-    "distill": ("model", "planners"),
+    "train": ("model", "planners", "neural", "envs"),
+    "distill": ("model", "planners", "neural"),
 }
 
 
