@@ -120,10 +120,14 @@ def test_auto_picks_the_vector_path_only_against_a_batched_controller():
     assert resolve_vec_env(env_id, "auto", {"opponent": "zero"}) == "dummy"
 
 
+#: The RBG network (docs/distill.md): it loses the AMPC game even to noise.
+RBG_NETWORK = DISTILLED_MODEL.parent / "finetune_rbg_bird4" / "actor"
+
+
 def test_batched_learner_trains_an_attacker_that_plays_the_match(tmp_path):
     config = TrainConfig(
         env_id="vformation/AttackAMPC-v0",
-        env_kwargs={"M": 1.0, "opponent": "distilled"},
+        env_kwargs={"M": 1.0, "opponent": f"nn:{RBG_NETWORK}"},
         n_envs=16,
         timesteps=16 * 16 * 6,
         hyperparams={"n_steps": 16, "batch_size": 128, "n_epochs": 1},
@@ -133,12 +137,15 @@ def test_batched_learner_trains_an_attacker_that_plays_the_match(tmp_path):
     data = train(config, tmp_path, verbose=0)
     assert data["vec_env"] == "vector" and data["timesteps"] == 1536
     # 96 steps of each flock, games of at most 40 steps: at least two finished in each;
-    # the wins counted are the attacker's (the distilled controller loses to noise)
+    # the wins counted are the attacker's (the RBG network loses to noise)
     assert data["train_episodes"] >= 32
     assert data["train_win_rate"] > 0.5
     spec = make_game_spec("ampc_attack", M=1.0)
     record = play_match(
-        spec, controller(spec), SB3Player(tmp_path / "model.zip", spec, role="attacker"), seed=3
+        spec,
+        NeuralController(RBG_NETWORK, spec),
+        SB3Player(tmp_path / "model.zip", spec, role="attacker"),
+        seed=3,
     )
     assert record.steps > 0 and np.isfinite(record.final_J)
 

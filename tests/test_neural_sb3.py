@@ -179,13 +179,15 @@ def test_fine_tune_saves_a_model_and_an_actor_that_play_the_same_game(per_bird_d
 
 
 def test_committed_distilled_controller_wins_its_games():
-    """The committed ``distilled`` model (docs/distill.md, fine-tuned with PPO) through the
-    registry and the match loop: RBG with bird 3 removed, five seeded games."""
-    from vformation.registry import DISTILLED_MODEL, make_controller
+    """The committed ``distilled`` model (docs/distill.md: one network distilled from the
+    RBG and the RDG networks) through the registry and the match loop: RBG with bird 3
+    removed and RDG at M = 0.75, five seeded games each."""
+    from vformation.registry import DISTILLED_MODEL, make_controller, make_player
 
     header = json.loads((DISTILLED_MODEL / "model.json").read_text())
-    assert header["arch"] == "per_bird" and "fine_tuned_from" in header["training"]
-    spec = make_game_spec("rbg", removed=(3,))
-    player = make_controller("distilled", spec)
-    records = [play_match(spec, player, None, seed=seed) for seed in range(5)]
-    assert all(r.won for r in records), [r.final_J for r in records]
+    assert header["arch"] == "per_bird" and len(header["training"]["options"]["also"]) == 4
+    for spec in (make_game_spec("rbg", removed=(3,)), make_game_spec("rdg", M=0.75)):
+        player = make_controller("distilled", spec)
+        attacker = make_player("attacker", "random", spec) if spec.attack_window else None
+        records = [play_match(spec, player, attacker, seed=seed) for seed in range(5)]
+        assert all(r.won for r in records), (spec.name, [r.final_J for r in records])
