@@ -16,7 +16,27 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["per_bird_forward"]
+__all__ = ["WEIGHT_NAMES", "per_bird_forward"]
+
+#: The arrays of a per-bird policy, in the order the kernel unpacks them.
+WEIGHT_NAMES = (
+    "pair_mean",
+    "pair_std",
+    "own_mean",
+    "own_std",
+    "e_w0",
+    "e_b0",
+    "e_w1",
+    "e_b1",
+    "e_w2",
+    "e_b2",
+    "h_w0",
+    "h_b0",
+    "h_w1",
+    "h_b1",
+    "h_w2",
+    "h_b2",
+)
 
 _F32 = np.float32
 
@@ -39,30 +59,26 @@ def _dense(x, w, b, out, silu):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True)
 def _flock(
-    pos,
-    vel,
-    alive,
-    t_frac,
-    attacking,
-    rho,
-    pair_mean,
-    pair_std,
-    own_mean,
-    own_std,
-    e_w0,
-    e_b0,
-    e_w1,
-    e_b1,
-    e_w2,
-    e_b2,
-    h_w0,
-    h_b0,
-    h_w1,
-    h_b1,
-    h_w2,
-    h_b2,
-    centred,
+    pos, vel, alive, t_frac, attacking, rho, weights, centred
 ):  # pragma: no cover - compiled
+    (
+        pair_mean,
+        pair_std,
+        own_mean,
+        own_std,
+        e_w0,
+        e_b0,
+        e_w1,
+        e_b1,
+        e_w2,
+        e_b2,
+        h_w0,
+        h_b0,
+        h_w1,
+        h_b1,
+        h_w2,
+        h_b2,
+    ) = weights
     b = pos.shape[0]
     hidden = e_w2.shape[1]
     out = np.zeros((b, 2))
@@ -160,57 +176,11 @@ def _flock(
 
 @nb.njit(cache=True, nogil=True)
 def _kernel(
-    pos,
-    vel,
-    alive,
-    t_frac,
-    attacking,
-    rho,
-    pair_mean,
-    pair_std,
-    own_mean,
-    own_std,
-    e_w0,
-    e_b0,
-    e_w1,
-    e_b1,
-    e_w2,
-    e_b2,
-    h_w0,
-    h_b0,
-    h_w1,
-    h_b1,
-    h_w2,
-    h_b2,
-    centred,
+    pos, vel, alive, t_frac, attacking, rho, weights, centred
 ):  # pragma: no cover - compiled
     out = np.zeros(pos.shape)
     for n in range(pos.shape[0]):
-        out[n] = _flock(
-            pos[n],
-            vel[n],
-            alive[n],
-            t_frac[n],
-            attacking[n],
-            rho,
-            pair_mean,
-            pair_std,
-            own_mean,
-            own_std,
-            e_w0,
-            e_b0,
-            e_w1,
-            e_b1,
-            e_w2,
-            e_b2,
-            h_w0,
-            h_b0,
-            h_w1,
-            h_b1,
-            h_w2,
-            h_b2,
-            centred,
-        )
+        out[n] = _flock(pos[n], vel[n], alive[n], t_frac[n], attacking[n], rho, weights, centred)
     return out
 
 
@@ -257,21 +227,6 @@ def per_bird_forward(
         np.ascontiguousarray(t_frac, dtype=np.float64),
         np.ascontiguousarray(attacking, dtype=np.float64),
         float(rho),
-        weights["pair_mean"],
-        weights["pair_std"],
-        weights["own_mean"],
-        weights["own_std"],
-        weights["e_w0"],
-        weights["e_b0"],
-        weights["e_w1"],
-        weights["e_b1"],
-        weights["e_w2"],
-        weights["e_b2"],
-        weights["h_w0"],
-        weights["h_b0"],
-        weights["h_w1"],
-        weights["h_b1"],
-        weights["h_w2"],
-        weights["h_b2"],
+        tuple(weights[name] for name in WEIGHT_NAMES),
         bool(centred),
     )
