@@ -59,6 +59,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import vformation_env
@@ -176,6 +177,7 @@ def _ppo_rate(row: Row, timesteps: int) -> dict[str, float]:
         return _batched_rate(row, timesteps)
     venv = row.make()
     model = make_model("ppo", venv, seed=0, **row.hyperparams)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no log folder in /tmp
     spent = {"collect": 0.0, "update": 0.0}
     collect, update = model.collect_rollouts, model.train
 

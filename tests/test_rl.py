@@ -496,3 +496,6 @@ def test_selfplay_alternates_and_saves_loadable_models(tmp_path):
         assert player.role == side
     assert summary["rounds"][2]["timesteps"] > summary["rounds"][0]["timesteps"]
     assert load_config(tmp_path / "round1_attacker")["action_scale"] == 0.5
+    # each side's SB3 log is kept beside its rounds, not in a folder of the system's temp dir
+    for side in ("controller", "attacker"):
+        assert (tmp_path / f"log_{side}" / "progress.csv").stat().st_size > 0

@@ -41,6 +41,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
 
 from agents.sb3 import LEARNING_VIEW, SB3Player
@@ -92,7 +93,7 @@ def selfplay(
     ----------
     out : path-like
         Output directory: ``round{k}_{side}/model.zip`` + ``config.json`` per round,
-        ``selfplay.json``.
+        ``log_{side}/progress.csv`` (SB3's log of each side) and ``selfplay.json``.
     game : {"random_displacement", "ampc_attack"}
     env_kwargs : dict, optional
         Game parameters and flock constants (e.g. ``{"M": 1.0}``).
@@ -174,6 +175,10 @@ def selfplay(
                     policy_kwargs=policy_kwargs,
                     **kwargs,
                 )
+                # SB3 would log into a fresh folder of the system's temp dir each
+                # round; this side's progress goes next to its rounds instead.
+                formats = ["csv"] + (["stdout"] if verbose else [])
+                model.set_logger(configure(str(out / f"log_{side}"), formats))
                 model.learn(round_steps)
             wall = time.perf_counter() - start
             venv.close()
