@@ -855,6 +855,9 @@ class DistillOptions:
         "The flock's mean acceleration"); ``False`` imitates the raw ones.
     hidden : int or None
         Width of the MLPs (default per architecture: 64 per-bird, 256 flat).
+    neighbours : int or None
+        Per-bird only: each bird sees its ``neighbours`` nearest others
+        (:func:`agents.neural.neighbour_mask`); ``None``: all of them.
     epochs, batch_size, lr : training (:func:`train_policy`).
     seed : int
         Master seed of the games, the labels and the training, ``>= 0``.
@@ -876,6 +879,7 @@ class DistillOptions:
     keep_lost_expert_games: bool = False
     centred: bool = True
     hidden: int | None = None
+    neighbours: int | None = None
     epochs: int = 200
     batch_size: int = 256
     lr: float = 1e-3
@@ -906,6 +910,12 @@ class DistillOptions:
         _check_int("workers", self.workers, 1, 1024)
         if self.hidden is not None:
             _check_int("hidden", self.hidden, 4, 4096)
+        if self.neighbours is not None:
+            _check_int("neighbours", self.neighbours, 1, 1024)
+            if self.arch != "per_bird":
+                raise ValueError(
+                    f"neighbours is an option of the per_bird architecture, not of {self.arch!r}"
+                )
         for name in ("keep_lost_expert_games", "centred"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
@@ -934,8 +944,11 @@ class DistillResult:
         }
 
 
-def _dagger_source(arch: str, k: int) -> str:
-    return f"dagger:{arch}:{k}"
+def _dagger_source(arch: str, k: int, neighbours: int | None = None) -> str:
+    """The label source of DAgger round ``k``: the learner differs with the architecture
+    (and the neighbours it sees), so its rounds are its own."""
+    learner = arch if neighbours is None else f"{arch}-k{neighbours}"
+    return f"dagger:{learner}:{k}"
 
 
 def _learner_round(
@@ -1027,7 +1040,9 @@ def distill(
         bc = LabelSet.concat([store.load(dataset, [EXPERT_SOURCE], games), *(e for _, e in others)])
         also = f" and {len(others)} other dataset(s)" if others else ""
         say(f"training {options.arch} on {len(data)} labels ({', '.join(sources)}{also})")
-        policy = build_policy(options.arch, spec.flock.n_birds, options.hidden, options.centred)
+        policy = build_policy(
+            options.arch, spec.flock.n_birds, options.hidden, options.centred, options.neighbours
+        )
         loss = train_policy(
             policy,
             data,
@@ -1046,7 +1061,7 @@ def distill(
     # and at the end.
     policy, loss, trained_on = None, [], -1
     for k in range(1, options.dagger_rounds + 1):
-        source = _dagger_source(options.arch, k)
+        source = _dagger_source(options.arch, k, options.neighbours)
         if not store.has_games(dataset, source):
             if trained_on != k - 1:
                 policy, loss = fit()

@@ -16,7 +16,11 @@ and scaled by ``rho ||v_i||``. Removed birds get zero.
   distributed controllers of Roy et al. (2020). A pair encoder (an MLP) embeds each
   ``(i, j)``; a masked mean and a masked max over ``j`` pool them (permutation
   invariant); a head MLP reads the pooled vector with bird ``i``'s own features
-  (speed, ``t / T``, attack window) and gives ``u_i`` in ``i``'s frame.
+  (speed, ``t / T``, attack window) and gives ``u_i`` in ``i``'s frame. With
+  ``neighbours = k`` bird ``i`` pools only its ``k`` nearest birds
+  (:func:`neighbour_mask`): every bird sees the same number of others whatever ``B``,
+  which is what lets a network trained on 7 birds fly 9 or 11 (docs/distill.md,
+  "Nearest neighbours").
 * :class:`FlatPolicy` — the baseline on the same labels: one MLP on the flattened view
   of the whole flock in its mean-heading frame (relative to the centroid; positions,
   velocities, alive flags, ``t / T``, attack window), ``2 B`` outputs read in that
@@ -55,6 +59,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
         "torch)"
     ) from exc
 
+from agents.neural_kernel import NEIGHBOUR_TIE
 from agents.neural_numpy import PolicyInference, compile_policy
 from vformation_env.games import GameSpec
 from vformation_env.players import (
@@ -77,11 +82,14 @@ __all__ = [
     "as_tensors",
     "build_policy",
     "load_policy",
+    "neighbour_mask",
     "save_policy",
 ]
 
 MODEL_FORMAT = "vformation-neural-controller"
-MODEL_VERSION = 1
+MODEL_VERSION = 2
+#: Header versions :func:`read_header` reads: 1 has no ``neighbours`` (every bird sees all).
+READABLE_VERSIONS = (1, 2)
 HEADER_NAME = "model.json"
 WEIGHTS_NAME = "weights.pt"
 
@@ -94,6 +102,47 @@ def _check_hidden(hidden: Any) -> int:
     if isinstance(hidden, bool) or not isinstance(hidden, int) or not 4 <= hidden <= 4096:
         raise ValueError(f"hidden must be an integer in [4, 4096], got {hidden!r}")
     return hidden
+
+
+def _check_neighbours(neighbours: Any) -> int | None:
+    if neighbours is None:
+        return None
+    if (
+        isinstance(neighbours, bool)
+        or not isinstance(neighbours, int)
+        or not 1 <= neighbours <= 1024
+    ):
+        raise ValueError(f"neighbours must be None or an integer in [1, 1024], got {neighbours!r}")
+    return neighbours
+
+
+def neighbour_mask(distance: torch.Tensor, mask: torch.Tensor, k: int) -> torch.Tensor:
+    """``mask`` kept only for each bird's ``k`` nearest others.
+
+    Bird ``l`` comes before bird ``j`` (for bird ``i``) when it is nearer by more than
+    :data:`NEIGHBOUR_TIE`, or as near within it and of a lower index: so a flock with
+    mirror-image wings (the ideal V) picks the same neighbours in every implementation
+    (torch here, NumPy and the compiled kernel in :mod:`agents.neural_numpy`).
+
+    Parameters
+    ----------
+    distance : tensor ``(N, B, B)``
+        ``[i, j]``: distance from bird ``i`` to bird ``j``.
+    mask : bool tensor ``(N, B, B)``
+        The pairs that count (both in the flock, ``i != j``).
+    k : int
+
+    Returns
+    -------
+    bool tensor ``(N, B, B)``
+    """
+    b = distance.shape[-1]
+    d = torch.where(mask, distance, torch.inf)
+    dl, dj = d[..., :, None], d[..., None, :]  # [.., l, j]
+    lower = torch.arange(b)[:, None] < torch.arange(b)[None, :]
+    before = (dl < dj - NEIGHBOUR_TIE) | (((dl - dj).abs() <= NEIGHBOUR_TIE) & lower)
+    ahead = (before & mask[..., :, None]).sum(-2)  # birds of the flock before j
+    return mask & (ahead < k)
 
 
 def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
@@ -258,6 +307,11 @@ class PerBirdPolicy(_Policy):
         Width of the encoder and head MLPs (two hidden layers each), in ``[4, 4096]``.
     n_birds : int, optional
         The ``B`` it was trained on (recorded only; it plays any ``B >= 2``).
+    centred : bool, default True
+        Output relative to the flock's mean acceleration (docs/distill.md).
+    neighbours : int, optional
+        Each bird pools only its ``neighbours`` nearest others (:func:`neighbour_mask`);
+        ``None``: all of them.
 
     Notes
     -----
@@ -269,8 +323,15 @@ class PerBirdPolicy(_Policy):
     _pair_shape = (len(PAIR_FEATURES),)
     _own_shape = (len(OWN_FEATURES),)
 
-    def __init__(self, hidden: int = 64, n_birds: int | None = None, centred: bool = True) -> None:
+    def __init__(
+        self,
+        hidden: int = 64,
+        n_birds: int | None = None,
+        centred: bool = True,
+        neighbours: int | None = None,
+    ) -> None:
         super().__init__(hidden, n_birds, centred)
+        self.neighbours = _check_neighbours(neighbours)
         self.encoder = _mlp(len(PAIR_FEATURES), self.hidden, self.hidden)
         self.head = _mlp(2 * self.hidden + len(OWN_FEATURES), self.hidden, 2)
         self._set_norm("pair", np.zeros(len(PAIR_FEATURES)), np.ones(len(PAIR_FEATURES)))
@@ -280,8 +341,11 @@ class PerBirdPolicy(_Policy):
     def _norm_names(self) -> tuple[str, ...]:
         return ("pair", "own")
 
-    @staticmethod
+    def header(self) -> dict[str, Any]:
+        return {**super().header(), "neighbours": self.neighbours}
+
     def features(
+        self,
         pos: torch.Tensor,
         vel: torch.Tensor,
         alive: torch.Tensor,
@@ -295,7 +359,8 @@ class PerBirdPolicy(_Policy):
         pair : tensor ``(N, B, B, 5)``
             ``[i, j]``: bird ``j`` seen from bird ``i`` (:data:`PAIR_FEATURES`).
         pair_mask : bool tensor ``(N, B, B)``
-            Both in the flock and ``i != j``.
+            Both in the flock and ``i != j`` (and ``j`` among ``i``'s
+            :attr:`neighbours` nearest).
         own : tensor ``(N, B, 3)``
             :data:`OWN_FEATURES`.
         heading : tensor ``(N, B, 2)``
@@ -312,6 +377,8 @@ class PerBirdPolicy(_Policy):
         pair = torch.cat([rel, dv, dist], dim=-1)
         eye = torch.eye(b, dtype=torch.bool)[None]
         mask = alive[:, :, None] & alive[:, None, :] & ~eye
+        if self.neighbours is not None:
+            mask = neighbour_mask(dist[..., 0], mask, self.neighbours)
         own = torch.stack(
             [speed, t_frac[:, None].expand(n, b), attacking[:, None].expand(n, b)], dim=-1
         )
@@ -418,11 +485,18 @@ ARCHITECTURES = ("per_bird", "flat")
 
 
 def build_policy(
-    arch: str, n_birds: int, hidden: int | None = None, centred: bool = True
+    arch: str,
+    n_birds: int,
+    hidden: int | None = None,
+    centred: bool = True,
+    neighbours: int | None = None,
 ) -> _Policy:
-    """A fresh policy of architecture ``arch`` (``"per_bird"`` or ``"flat"``)."""
+    """A fresh policy of architecture ``arch`` (``"per_bird"`` or ``"flat"``;
+    ``neighbours`` only for ``"per_bird"``)."""
     if arch == "per_bird":
-        return PerBirdPolicy(64 if hidden is None else hidden, n_birds, centred)
+        return PerBirdPolicy(64 if hidden is None else hidden, n_birds, centred, neighbours)
+    if neighbours is not None:
+        raise ValueError(f"neighbours is an option of the per_bird architecture, not of {arch!r}")
     if arch == "flat":
         return FlatPolicy(n_birds, 256 if hidden is None else hidden, centred)
     raise ValueError(f"arch must be one of {list(ARCHITECTURES)}, got {arch!r}")
@@ -497,9 +571,10 @@ def read_header(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ValueError(f"{head} is not JSON: {exc}") from None
     if not isinstance(header, dict) or header.get("format") != MODEL_FORMAT:
         raise ValueError(f"{head} is not a {MODEL_FORMAT} header")
-    if header.get("version") != MODEL_VERSION:
+    if header.get("version") not in READABLE_VERSIONS:
         raise ValueError(
-            f"{head} has version {header.get('version')!r}; this code reads version {MODEL_VERSION}"
+            f"{head} has version {header.get('version')!r}; this code reads versions "
+            f"{list(READABLE_VERSIONS)}"
         )
     if header.get("arch") not in ARCHITECTURES:
         raise ValueError(
@@ -512,7 +587,11 @@ def load_policy(path: str | os.PathLike[str]) -> tuple[_Policy, dict[str, Any]]:
     """``(policy, header)`` of a model directory written by :func:`save_policy`."""
     header = read_header(path)
     policy = build_policy(
-        header["arch"], header["n_birds"], header["hidden"], header.get("centred", False)
+        header["arch"],
+        header["n_birds"],
+        header["hidden"],
+        header.get("centred", False),
+        header.get("neighbours"),
     )
     policy.load_normalisation(header["normalisation"])
     state = torch.load(Path(path) / WEIGHTS_NAME, map_location="cpu", weights_only=True)

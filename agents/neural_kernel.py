@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["WEIGHT_NAMES", "per_bird_forward"]
+__all__ = ["NEIGHBOUR_TIE", "WEIGHT_NAMES", "per_bird_forward"]
 
 #: The arrays of a per-bird policy, in the order the kernel unpacks them.
 WEIGHT_NAMES = (
@@ -39,6 +39,9 @@ WEIGHT_NAMES = (
 )
 
 _F32 = np.float32
+#: Distances closer than this (world units) count as equal when a bird's nearest
+#: neighbours are chosen (:func:`agents.neural.neighbour_mask`).
+NEIGHBOUR_TIE = 1e-9
 
 
 @nb.njit(cache=True, nogil=True)
@@ -58,8 +61,35 @@ def _dense(x, w, b, out, silu):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
+def _neighbours(pos, alive, i, n_near, tie, near):  # pragma: no cover - compiled
+    """``near[j]``: ``j`` is one of bird ``i``'s ``n_near`` nearest others (``n_near = 0``:
+    every other bird of the flock), by the rule of :func:`agents.neural.neighbour_mask`."""
+    b = pos.shape[0]
+    d = np.full(b, np.inf)
+    for j in range(b):
+        near[j] = False
+        if j != i and alive[j]:
+            rx = pos[j, 0] - pos[i, 0]
+            ry = pos[j, 1] - pos[i, 1]
+            d[j] = np.sqrt(rx * rx + ry * ry)
+    for j in range(b):
+        if j == i or not alive[j]:
+            continue
+        if n_near == 0:
+            near[j] = True
+            continue
+        ahead = 0
+        for m in range(b):
+            if m == i or not alive[m]:
+                continue
+            if d[m] < d[j] - tie or (abs(d[m] - d[j]) <= tie and m < j):
+                ahead += 1
+        near[j] = ahead < n_near
+
+
+@nb.njit(cache=True, nogil=True)
 def _flock(
-    pos, vel, alive, t_frac, attacking, rho, weights, centred
+    pos, vel, alive, t_frac, attacking, rho, weights, centred, n_near, tie
 ):  # pragma: no cover - compiled
     (
         pair_mean,
@@ -101,16 +131,18 @@ def _flock(
     m0 = np.empty(h_w0.shape[1], dtype=_F32)
     m1 = np.empty(h_w1.shape[1], dtype=_F32)
     z = np.empty(2, dtype=_F32)
+    near = np.zeros(b, dtype=np.bool_)
     n_alive = 0
     for i in range(b):
         if not alive[i]:
             continue
         n_alive += 1
+        _neighbours(pos, alive, i, n_near, tie, near)
         mean = np.zeros(hidden, dtype=_F32)
         top = np.full(hidden, -np.inf, dtype=_F32)
         count = 0
         for j in range(b):
-            if j == i or not alive[j]:
+            if not near[j]:
                 continue
             rx = pos[j, 0] - pos[i, 0]
             ry = pos[j, 1] - pos[i, 1]
@@ -176,11 +208,13 @@ def _flock(
 
 @nb.njit(cache=True, nogil=True)
 def _kernel(
-    pos, vel, alive, t_frac, attacking, rho, weights, centred
+    pos, vel, alive, t_frac, attacking, rho, weights, centred, n_near, tie
 ):  # pragma: no cover - compiled
     out = np.zeros(pos.shape)
     for n in range(pos.shape[0]):
-        out[n] = _flock(pos[n], vel[n], alive[n], t_frac[n], attacking[n], rho, weights, centred)
+        out[n] = _flock(
+            pos[n], vel[n], alive[n], t_frac[n], attacking[n], rho, weights, centred, n_near, tie
+        )
     return out
 
 
@@ -193,6 +227,7 @@ def per_bird_forward(
     attacking: NDArray[np.float64],
     rho: float,
     centred: bool,
+    neighbours: int | None = None,
 ) -> NDArray[np.float64]:
     """Accelerations ``(N, B, 2)`` of the per-bird policy for ``N`` flocks, flock by flock.
 
@@ -214,6 +249,9 @@ def per_bird_forward(
         The control bound's factor: ``||a_i|| <= rho ||v_i||``.
     centred : bool
         Subtract the flock's mean acceleration (the policy's ``centred``).
+    neighbours : int, optional
+        Each bird pools only its ``neighbours`` nearest others (the policy's
+        ``neighbours``; :func:`agents.neural.neighbour_mask`); ``None``: all of them.
 
     Returns
     -------
@@ -229,4 +267,6 @@ def per_bird_forward(
         float(rho),
         tuple(weights[name] for name in WEIGHT_NAMES),
         bool(centred),
+        0 if neighbours is None else int(neighbours),
+        NEIGHBOUR_TIE,
     )

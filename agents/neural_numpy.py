@@ -80,6 +80,19 @@ def _to_world(a: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.floa
     )
 
 
+def neighbour_mask(distance: NDArray[np.float64], mask: NDArray[np.bool_], k: int, tie: float):
+    """NumPy form of :func:`agents.neural.neighbour_mask` (the same rule; ``tie`` is
+    :data:`agents.neural_kernel.NEIGHBOUR_TIE`)."""
+    b = distance.shape[-1]
+    d = np.where(mask, distance, np.inf)
+    dl, dj = d[..., :, None], d[..., None, :]
+    lower = np.arange(b)[:, None] < np.arange(b)[None, :]
+    with np.errstate(invalid="ignore"):  # inf - inf between two pairs outside the flock
+        before = (dl < dj - tie) | ((np.abs(dl - dj) <= tie) & lower)
+    ahead = (before & mask[..., :, None]).sum(-2)
+    return mask & (ahead < k)
+
+
 def _squash(z: NDArray[np.float64]) -> NDArray[np.float64]:
     r = np.linalg.norm(z, axis=-1, keepdims=True)
     safe = np.where(r > 1e-12, r, 1.0)
@@ -99,6 +112,7 @@ class PolicyInference:
         self.arch = policy.arch
         self.n_birds = policy.n_birds
         self.centred = bool(policy.centred)
+        self.neighbours: int | None = getattr(policy, "neighbours", None)
         self._norm = {
             name: (
                 getattr(policy, f"{name}_mean").cpu().numpy().astype(np.float32),
@@ -175,7 +189,15 @@ class PolicyInference:
             from agents.neural_kernel import per_bird_forward
 
             return per_bird_forward(
-                self._kernel_weights, pos, vel, alive, t_frac, attacking, rho, self.centred
+                self._kernel_weights,
+                pos,
+                vel,
+                alive,
+                t_frac,
+                attacking,
+                rho,
+                self.centred,
+                self.neighbours,
             )
         return self.per_bird_numpy(pos, vel, alive, t_frac, attacking, rho)
 
@@ -203,6 +225,10 @@ class PolicyInference:
         dist = np.linalg.norm(rel, axis=-1, keepdims=True)
         pair = np.concatenate([rel, dv, dist], axis=-1)
         mask = alive[:, :, None] & alive[:, None, :] & ~np.eye(b, dtype=bool)[None]
+        if self.neighbours is not None:
+            from agents.neural_kernel import NEIGHBOUR_TIE
+
+            mask = neighbour_mask(dist[..., 0], mask, self.neighbours, NEIGHBOUR_TIE)
         t_col = np.broadcast_to(t_frac[:, None], (n, b))
         flag = np.broadcast_to(attacking[:, None], (n, b))
         own = np.stack([speed, t_col, flag], axis=-1)

@@ -44,7 +44,8 @@ __all__ = [
     "export_actor",
 ]
 
-#: Keys of the ``actor`` policy keyword: what rebuilds the per-bird network.
+#: Keys of the ``actor`` policy keyword: what rebuilds the per-bird network (and,
+#: optionally, ``neighbours``: absent in the models saved before it existed).
 ACTOR_KEYS = ("hidden", "centred", "normalisation", "rho", "n_birds")
 
 
@@ -186,7 +187,9 @@ class PerBirdActorCriticPolicy(ActorCriticPolicy):
 
     def _build_mlp_extractor(self) -> None:
         spec = self.actor_spec
-        actor = PerBirdPolicy(spec["hidden"], spec["n_birds"], spec["centred"])
+        actor = PerBirdPolicy(
+            spec["hidden"], spec["n_birds"], spec["centred"], spec.get("neighbours")
+        )
         actor.load_normalisation(spec["normalisation"])
         self.mlp_extractor = _PerBirdExtractor(
             self._n_birds,
@@ -236,6 +239,7 @@ def actor_spec(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, 
         "normalisation": header["normalisation"],
         "rho": float(header["rho"]),
         "n_birds": header["n_birds"],
+        "neighbours": header.get("neighbours"),
     }
     return spec, policy.state_dict()
 

@@ -23,15 +23,20 @@ from agents.distill import (  # noqa: E402
     train_policy,
 )
 from agents.neural import (  # noqa: E402
+    MODEL_VERSION,
     FlatPolicy,
     NeuralController,
     PerBirdPolicy,
     act_policy,
     as_tensors,
     build_policy,
+    load_policy,
+    neighbour_mask,
     save_policy,
 )
+from agents.neural_kernel import NEIGHBOUR_TIE  # noqa: E402
 from agents.neural_numpy import compile_policy  # noqa: E402
+from agents.neural_numpy import neighbour_mask as numpy_neighbour_mask  # noqa: E402
 from agents.simple import ZeroController  # noqa: E402
 from vformation.cli import main  # noqa: E402
 from vformation.experiments import Experiment  # noqa: E402
@@ -250,13 +255,13 @@ def test_numpy_inference_equals_the_torch_forward(arch):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("centred", [True, False])
-def test_the_compiled_kernel_equals_numpy_and_torch(centred):
+@pytest.mark.parametrize(("centred", "neighbours"), [(True, None), (False, None), (True, 3)])
+def test_the_compiled_kernel_equals_numpy_and_torch(centred, neighbours):
     """The per-bird policy plays through agents.neural_kernel; its NumPy form and torch
     are the references: they agree to float32 rounding for any B and removed birds, and
     a flock gets the same numbers alone as in a batch of different flocks."""
     torch.manual_seed(2)
-    policy = build_policy("per_bird", 7, hidden=16, centred=centred)
+    policy = build_policy("per_bird", 7, hidden=16, centred=centred, neighbours=neighbours)
     inference = compile_policy(policy)
     rng = np.random.default_rng(8)
     for n_birds in (2, 5, 7, 11):
@@ -281,6 +286,52 @@ def test_the_compiled_kernel_equals_numpy_and_torch(centred):
         assert np.all(batch[~alive] == 0.0) and np.all(batch[0, 0] == 0.0)
         bound = 0.8 * np.linalg.norm(vel, axis=-1)
         assert np.all(np.linalg.norm(batch, axis=-1) <= bound + 1e-12)
+
+
+def test_each_bird_sees_its_nearest_neighbours_ties_to_the_lower_index():
+    # a V with mirror-image wings: from the leader (index 2) birds 1 and 3 are at the
+    # same distance, and so are 0 and 4; k = 3 takes 1, 3 and then 0 (the lower index)
+    pos = np.array([[[-2.0, -2.0], [-1.0, -1.0], [0.0, 0.0], [1.0, -1.0], [2.0, -2.0]]])
+    dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+    dist[0, 2, 0] += 1e-12  # within NEIGHBOUR_TIE: still a tie
+    mask = np.ones((1, 5, 5), dtype=bool) & ~np.eye(5, dtype=bool)
+    mask[0, :, 4] &= np.arange(5) != 1  # bird 1 does not see bird 4 (a removed pair)
+    want = np.array([[0, 1, 1, 1, 0],   # bird 0: 1, 2 and then 3 (nearer than 4)
+                     [1, 0, 1, 1, 0],
+                     [1, 1, 0, 1, 0],   # the leader: 1 and 3, then 0 before 4
+                     [0, 1, 1, 0, 1],
+                     [0, 1, 1, 1, 0]], dtype=bool)  # fmt: skip
+    got = neighbour_mask(torch.as_tensor(dist), torch.as_tensor(mask), 3).numpy()[0]
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(numpy_neighbour_mask(dist, mask, 3, NEIGHBOUR_TIE)[0], want)
+    # more neighbours than birds: all of them; one: the nearest
+    assert (neighbour_mask(torch.as_tensor(dist), torch.as_tensor(mask), 10).numpy() == mask).all()
+    assert neighbour_mask(torch.as_tensor(dist), torch.as_tensor(mask), 1).sum(-1).eq(1).all()
+
+
+def test_a_neighbours_model_saves_loads_and_plays_the_same(tmp_path):
+    torch.manual_seed(4)
+    policy = build_policy("per_bird", 7, hidden=8, neighbours=2)
+    policy.fit_normalisation(*synthetic_labels(8).inputs())
+    path = save_policy(policy, tmp_path / "k2", 1.0)
+    loaded, header = load_policy(path)
+    assert header["version"] == MODEL_VERSION and header["neighbours"] == 2
+    assert loaded.neighbours == 2
+    spec9 = make_game_spec("rbg", removed=(3,), flock=FlockConfig(n_birds=9))
+    obs = observe_start(spec9, 2)
+    player = NeuralController(path, spec9)
+    np.testing.assert_allclose(player.act(obs)[0], act_policy(policy, obs, spec9), atol=1e-6)
+    # it differs from the same weights seeing every bird
+    everyone = build_policy("per_bird", 7, hidden=8)
+    everyone.load_state_dict(policy.state_dict())
+    everyone.load_normalisation(policy.normalisation())
+    assert np.abs(act_policy(everyone, obs, spec9) - act_policy(policy, obs, spec9)).max() > 1e-4
+    # a version-1 header (no neighbours) still loads, as every bird seeing all
+    head = json.loads((path / "model.json").read_text())
+    head["version"] = 1
+    del head["neighbours"]
+    (path / "model.json").write_text(json.dumps(head))
+    assert load_policy(path)[0].neighbours is None
 
 
 def test_neural_players_through_the_cli_and_their_digest_in_the_config(trained, tmp_path, capsys):
@@ -324,12 +375,21 @@ def test_bad_arguments_are_refused(trained, tmp_path):
         NeuralController(path, RBG2, torch_threads=0)
     with pytest.raises(ValueError, match="hidden"):
         PerBirdPolicy(hidden=2)
+    for bad in (0, 2.0, True):
+        with pytest.raises(
+            ValueError, match=r"neighbours must be None or an integer in \[1, 1024\]"
+        ):
+            PerBirdPolicy(neighbours=bad)
+    with pytest.raises(ValueError, match="neighbours is an option of the per_bird"):
+        build_policy("flat", 7, neighbours=3)
+    with pytest.raises(ValueError, match="neighbours is an option of the per_bird"):
+        DistillOptions(arch="flat", neighbours=3)
     with pytest.raises(ValueError, match="n_birds"):
         FlatPolicy(1)
     with pytest.raises(ValueError, match="neural controller; it cannot play the attacker"):
         registry.make_attacker(f"nn:{path}", RBG2)
     for field, value in [("arch", "cnn"), ("labels", 0), ("dagger_rounds", -1), ("lr", 0.0),
-                         ("workers", 0), ("epochs", 1.5)]:  # fmt: skip
+                         ("workers", 0), ("epochs", 1.5), ("neighbours", 0)]:  # fmt: skip
         with pytest.raises(ValueError, match=field):
             DistillOptions(**{field: value})
     (tmp_path / "bad").mkdir()

@@ -69,6 +69,7 @@ def _distill(args: argparse.Namespace) -> int:
         keep_lost_expert_games=args.keep_lost_expert_games,
         centred=not args.raw_actions,
         hidden=args.hidden,
+        neighbours=args.neighbours,
         epochs=args.epochs,
         batch_size=args.batch_size,
         lr=args.lr,
@@ -197,6 +198,13 @@ def add_distill_command(subparsers: argparse._SubParsersAction) -> None:
         help="imitate the raw accelerations (default: relative to the flock's mean one)",
     )
     t.add_argument("--hidden", type=positive_int, help="MLP width (64 per_bird, 256 flat)")
+    t.add_argument(
+        "--neighbours",
+        type=positive_int,
+        metavar="K",
+        help="per_bird: each bird sees only its K nearest others, so the network flies any "
+        "B the same way (docs/distill.md, 'Nearest neighbours'; default: all of them)",
+    )
     t.add_argument("--epochs", type=positive_int, default=200, help="epochs per training (200)")
     t.add_argument("--batch-size", type=positive_int, default=256, help="minibatch (256)")
     t.add_argument("--lr", type=_finite_positive, default=1e-3, help="Adam's step size (1e-3)")
