@@ -180,16 +180,20 @@ def test_fine_tune_saves_a_model_and_an_actor_that_play_the_same_game(per_bird_d
 
 def test_committed_distilled_controller_wins_its_games():
     """The committed ``distilled`` model (docs/distill.md: one network distilled from the
-    RBG and the RDG networks on seven datasets) through the registry and the match loop:
-    RBG with bird 2 removed (the row its last dataset is for) and RDG at M = 0.75, five
-    seeded games each."""
+    RBG and the RDG networks on seven datasets, each bird seeing its 3 nearest) through
+    the registry and the match loop: RBG with bird 2 removed, RDG at M = 0.75 and RBG
+    with bird 3 removed from a flock of 9 (trained on 7 only), five seeded games each."""
     from vformation.registry import DISTILLED_MODEL, make_controller, make_player
 
     header = json.loads((DISTILLED_MODEL / "model.json").read_text())
-    training = header["training"]
-    assert header["arch"] == "per_bird" and len(training["options"]["also"]) == 6
-    assert [r["round"] for r in training["rounds"]] == [1, 2, 3]
-    for spec in (make_game_spec("rbg", removed=(2,)), make_game_spec("rdg", M=0.75)):
+    assert header["arch"] == "per_bird" and header["neighbours"] == 3
+    assert len(header["training"]["options"]["also"]) == 6 and header["n_birds"] == 7
+    nine = FlockConfig(n_birds=9)
+    for spec in (
+        make_game_spec("rbg", removed=(2,)),
+        make_game_spec("rdg", M=0.75),
+        make_game_spec("rbg", removed=(3,), flock=nine),
+    ):
         player = make_controller("distilled", spec)
         attacker = make_player("attacker", "random", spec) if spec.attack_window else None
         records = [play_match(spec, player, attacker, seed=seed) for seed in range(5)]
