@@ -19,8 +19,8 @@ and scaled by ``rho ||v_i||``. Removed birds get zero.
   (speed, ``t / T``, attack window) and gives ``u_i`` in ``i``'s frame. With
   ``neighbours = k`` bird ``i`` pools only its ``k`` nearest birds
   (:func:`neighbour_mask`): every bird sees the same number of others whatever ``B``,
-  which is what lets a network trained on 7 birds fly 9 or 11 (docs/distill.md,
-  "Nearest neighbours").
+  which is what lets a network trained on 7 birds fly 9 (docs/distill.md, "Nearest
+  neighbours").
 * :class:`FlatPolicy` — the baseline on the same labels: one MLP on the flattened view
   of the whole flock in its mean-heading frame (relative to the centroid; positions,
   velocities, alive flags, ``t / T``, attack window), ``2 B`` outputs read in that
@@ -122,7 +122,8 @@ def neighbour_mask(distance: torch.Tensor, mask: torch.Tensor, k: int) -> torch.
     Bird ``l`` comes before bird ``j`` (for bird ``i``) when it is nearer by more than
     :data:`NEIGHBOUR_TIE`, or as near within it and of a lower index: so a flock with
     mirror-image wings (the ideal V) picks the same neighbours in every implementation
-    (torch here, NumPy and the compiled kernel in :mod:`agents.neural_numpy`).
+    (torch here, NumPy in :mod:`agents.neural_numpy`, the compiled kernel in
+    :mod:`agents.neural_kernel`).
 
     Parameters
     ----------
