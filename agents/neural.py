@@ -61,6 +61,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
 
 from agents.neural_kernel import NEIGHBOUR_TIE
 from agents.neural_numpy import PolicyInference, compile_policy
+from agents.neural_numpy import neighbour_mask as numpy_neighbour_mask
 from vformation_env.games import GameSpec
 from vformation_env.players import (
     PHASE_ATTACK,
@@ -121,9 +122,9 @@ def neighbour_mask(distance: torch.Tensor, mask: torch.Tensor, k: int) -> torch.
 
     Bird ``l`` comes before bird ``j`` (for bird ``i``) when it is nearer by more than
     :data:`NEIGHBOUR_TIE`, or as near within it and of a lower index: so a flock with
-    mirror-image wings (the ideal V) picks the same neighbours in every implementation
-    (torch here, NumPy in :mod:`agents.neural_numpy`, the compiled kernel in
-    :mod:`agents.neural_kernel`).
+    mirror-image wings (the ideal V) picks the same neighbours for torch (this function,
+    through :func:`agents.neural_numpy.neighbour_mask`) and the compiled kernel in
+    :mod:`agents.neural_kernel`.
 
     Parameters
     ----------
@@ -137,13 +138,11 @@ def neighbour_mask(distance: torch.Tensor, mask: torch.Tensor, k: int) -> torch.
     -------
     bool tensor ``(N, B, B)``
     """
-    b = distance.shape[-1]
-    d = torch.where(mask, distance, torch.inf)
-    dl, dj = d[..., :, None], d[..., None, :]  # [.., l, j]
-    lower = torch.arange(b)[:, None] < torch.arange(b)[None, :]
-    before = (dl < dj - NEIGHBOUR_TIE) | (((dl - dj).abs() <= NEIGHBOUR_TIE) & lower)
-    ahead = (before & mask[..., :, None]).sum(-2)  # birds of the flock before j
-    return mask & (ahead < k)
+    # a mask carries no gradient: the rule is computed once, in NumPy
+    near = numpy_neighbour_mask(
+        distance.detach().cpu().numpy(), mask.cpu().numpy(), k, NEIGHBOUR_TIE
+    )
+    return torch.from_numpy(near).to(mask.device)
 
 
 def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
