@@ -62,6 +62,8 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
 from agents.neural_kernel import NEIGHBOUR_TIE
 from agents.neural_numpy import PolicyInference, compile_policy
 from agents.neural_numpy import neighbour_mask as numpy_neighbour_mask
+from agents.settle import settle
+from vformation_env.config import check_real
 from vformation_env.games import GameSpec
 from vformation_env.players import (
     PHASE_ATTACK,
@@ -658,6 +660,12 @@ class NeuralController(ScriptedPlayer):
     torch_threads : int or None, default 1
         ``torch.set_num_threads`` when built (``None`` leaves torch's setting): one
         thread is fastest for one small decision and right for one game per process.
+    settle_below : float or None, default None
+        Near a V, shorten the network's step (:func:`agents.settle.settle`): while
+        ``J(s) < settle_below`` the flock flies ``alpha a`` for the ``alpha`` of
+        :data:`~agents.settle.SETTLE_SCALES` whose predicted next state has the lowest
+        ``J``. ``None``: the network's own step always. docs/distill.md, "Settling
+        into the V", measured 0.005.
 
     Notes
     -----
@@ -677,6 +685,7 @@ class NeuralController(ScriptedPlayer):
         spec: GameSpec,
         role: str = "controller",
         torch_threads: int | None = 1,
+        settle_below: float | None = None,
     ) -> None:
         super().__init__()
         if role != "controller":
@@ -702,12 +711,25 @@ class NeuralController(ScriptedPlayer):
                 f"has {n_birds} (a per_bird model plays any B)"
             )
         self.spec = spec
+        self.settle_below = (
+            None
+            if settle_below is None
+            else check_real("settle_below", settle_below, low=0.0, low_open=True)
+        )
         # torch trains; NumPy plays: one decision in a fraction of torch's overhead
         self.inference = compile_policy(self.policy)
 
     def act(self, observation: Observation) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Accelerations ``(B, 2)`` for a full observation, and ``{"horizon": 0}``."""
-        return act_policy(self.inference, observation, self.spec), {"horizon": 0}
+        acc = act_policy(self.inference, observation, self.spec)
+        if self.settle_below is not None:
+            pos, vel, alive, _, phase = unpack_observation(observation)
+            if phase != PHASE_REMOVE:
+                acc = settle(
+                    pos[None], vel[None], alive[None], acc[None], self.spec.flock,
+                    self.settle_below,
+                )[0]  # fmt: skip
+        return acc, {"horizon": 0}
 
     def act_batch(self, observation: Mapping[str, Any]) -> NDArray[np.float64]:
         """Accelerations ``(K, B, 2)`` for ``K`` flocks at once: what :meth:`act` gives
@@ -735,7 +757,10 @@ class NeuralController(ScriptedPlayer):
             acc = self.inference(*inputs, rho)
         acc = np.array(acc, dtype=np.float64)
         acc[phase == PHASE_REMOVE] = 0.0
+        if self.settle_below is not None:
+            acc = settle(pos, vel, alive, acc, self.spec.flock, self.settle_below)
         return acc
 
     def __repr__(self) -> str:
-        return f"NeuralController({str(self.path)!r}, arch={self.policy.arch!r})"
+        settle_text = "" if self.settle_below is None else f", settle_below={self.settle_below}"
+        return f"NeuralController({str(self.path)!r}, arch={self.policy.arch!r}{settle_text})"

@@ -34,8 +34,10 @@ before and after):
   depend on the weights) and the distilled neural controller
   (:class:`agents.neural.NeuralController`: the committed ``distilled`` model, else
   freshly initialised per-bird and flat policies) against the AMPC and MPC
-  controllers, on the RBG (bird 2) start state and on an RDG attack step. Target for
-  the distilled controller: at most 1 ms a decision on one core.
+  controllers, on the RBG (bird 2) start state, on an RDG attack step and on a flock
+  near a V (``J`` about 0.002), each also with the settling search on
+  (``settle_below`` = :data:`agents.settle.SETTLE_BELOW`: it runs near a V only).
+  Target for the distilled controller: at most 1 ms a decision on one core.
 * The attacker's side (``--no-attacker`` skips it): environment steps/s of the
   :class:`~vformation_env.attacker_vector_env.AttackerVectorEnv` of
   ``vformation/AttackAMPC-v0`` (M = 1.0, random actions, 256 flocks) against the
@@ -65,13 +67,17 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 import vformation_env
 from agents.neural import ARCHITECTURES, NeuralController, build_policy, save_policy
 from agents.sb3 import LEARNING_VIEW, SB3Player
+from agents.settle import SETTLE_BELOW
 from train.batched_ppo import BatchedPPO
 from train.config import TrainConfig, algo_defaults
 from train.training import TimeoutBootstrap, make_model, train
 from train.vec_env import GymnasiumVecEnv, make_vec_env, make_vector_env
 from vformation.registry import DISTILLED_MODEL, make_player
+from vformation_env.fitness import fitness
+from vformation_env.formations import ideal_v
 from vformation_env.games import Game, make_game_spec
 from vformation_env.match import observe
+from vformation_env.players import PHASE_FREE
 
 ENV_ID = "vformation/RemoveBirds-v0"
 #: The settings of docs/rl.md's RBG runs, each benchmarked with SB3's loop and with
@@ -295,6 +301,23 @@ def _neural_models(tmp: Path) -> dict[str, Path]:
     return out
 
 
+def _near_v_observation(n_birds: int) -> dict[str, Any]:
+    """A full observation of all ``n_birds`` at a V with each position nudged by about
+    0.002 (``J`` about 0.002, below :data:`~agents.settle.SETTLE_BELOW`: the settling
+    search runs), at step 20 of the free phase."""
+    pos, vel = ideal_v(n_birds)
+    pos = pos + 0.002 * np.random.default_rng(0).standard_normal(pos.shape)
+    alive = np.ones(n_birds, dtype=bool)
+    assert fitness(pos, vel, alive).J < SETTLE_BELOW
+    return {
+        "pos": pos,
+        "vel": vel,
+        "alive": alive,
+        "step": np.array([20]),
+        "phase": np.array([PHASE_FREE]),
+    }
+
+
 def _seconds_per_action(player: Any, obs: dict[str, Any], repeats: int) -> float:
     player.reset(seed=0)
     player.act(obs)
@@ -312,20 +335,28 @@ def _action_costs(tmp: Path, quick: bool) -> tuple[str, dict[str, dict[str, floa
     cases = {
         "RBG bird 2, t=0": (make_game_spec("rbg", removed=(2,)), 0),
         "RDG M=0.5, t=3": (make_game_spec("rdg", M=0.5), 3),
+        "near a V (J < 0.005), t=20": (make_game_spec("rbg", removed=(2,)), None),
     }
     for name, (spec, t) in cases.items():
         game = Game(spec)
         game.reset(np.random.default_rng(0))
         attacker = make_player("attacker", "random", spec) if spec.attack_window else None
         zero = np.zeros((spec.flock.n_birds, 2))
-        for _ in range(t):
+        for _ in range(t or 0):
             disp = attacker.act(observe(game))[0] if attacker is not None else None
             game.step(zero, disp)
-        obs = observe(game)
+        obs = observe(game) if t is not None else _near_v_observation(spec.flock.n_birds)
         players = {
             "sb3 (PPO MlpPolicy)": (SB3Player(model, spec), 2000 if not quick else 200),
             **{
                 f"distilled ({arch})": (NeuralController(path, spec), n_neural)
+                for arch, path in neural.items()
+            },
+            **{
+                f"distilled ({arch}) + settle": (
+                    NeuralController(path, spec, settle_below=SETTLE_BELOW),
+                    n_neural,
+                )
                 for arch, path in neural.items()
             },
             "ampc (default)": (make_player("controller", "ampc", spec), 3 if not quick else 1),
