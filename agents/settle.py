@@ -60,6 +60,9 @@ def settle(
         below the threshold; ``acc_k`` for the others.
     """
     out = np.array(acc, dtype=np.float64)
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    vel = np.ascontiguousarray(vel, dtype=np.float64)
+    alive = np.ascontiguousarray(alive, dtype=bool)
     near = np.flatnonzero(fitness_unchecked(pos, vel, alive, flock)[:, 0] < below)
     if near.size == 0:
         return out
