@@ -302,11 +302,12 @@ def _neural_models(tmp: Path) -> dict[str, Path]:
 
 
 def _near_v_observation(n_birds: int) -> dict[str, Any]:
-    """A full observation of all ``n_birds`` at a V with each position nudged by about
-    0.002 (``J`` about 0.002, below :data:`~agents.settle.SETTLE_BELOW`: the settling
-    search runs), at step 20 of the free phase."""
+    """A full observation of all ``n_birds`` near a V: the ideal V with each position
+    nudged by 0.03 times a standard normal (``J`` about 0.0018 at ``B = 7``, above
+    ``phi`` and below :data:`~agents.settle.SETTLE_BELOW`: the settling search runs),
+    at step 20 of the free phase."""
     pos, vel = ideal_v(n_birds)
-    pos = pos + 0.002 * np.random.default_rng(0).standard_normal(pos.shape)
+    pos = pos + 0.03 * np.random.default_rng(0).standard_normal(pos.shape)
     alive = np.ones(n_birds, dtype=bool)
     assert fitness(pos, vel, alive).J < SETTLE_BELOW
     return {
